@@ -1,0 +1,2 @@
+//! Layout of the emr-scanner EEPROM.
+#![cfg_attr(not(test), no_std)]

@@ -1,0 +1,2 @@
+//! The `emr` command-line tool.
+fn main() {}
