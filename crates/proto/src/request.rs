@@ -1,0 +1,770 @@
+//! Requests, host to module ([protocol §3](../../../docs/protocol.md#3-requests)).
+//!
+//! A request is an opcode byte followed by its arguments. The opcodes of the original command
+//! table (seed Table 17: `a n`, `b n`, `e`, `m`/`n` + `a e h l r s v`) keep their bytes; the
+//! extensions use further lower-case ASCII letters.
+
+use crate::wire::{BufferTooSmall, Reader, Writer};
+use crate::{ErrorCode, ErrorReply};
+
+/// Opcode bytes ([protocol §3.1](../../../docs/protocol.md#31-opcode-table)).
+pub mod opcode {
+    /// `a n`: raw ADC value of sensor input n (seed Table 17).
+    pub const ADC: u8 = b'a';
+    /// `b n`: distance of sensor input n (seed Table 17).
+    pub const DISTANCE: u8 = b'b';
+    /// `c`: read or set the scan configuration.
+    pub const SCAN_CONFIG: u8 = b'c';
+    /// `d`: distances of all 32 inputs.
+    pub const ALL_DISTANCES: u8 = b'd';
+    /// `e`: capture the local surroundings, i.e. start a scan (seed Table 17).
+    pub const SCAN: u8 = b'e';
+    /// `f`: the fault and error report.
+    pub const FAULTS: u8 = b'f';
+    /// `g`: a chunk of the local map (grid).
+    pub const GRID: u8 = b'g';
+    /// `l`: commit an uploaded network image to its slot.
+    pub const COMMIT_IMAGE: u8 = b'l';
+    /// `m …`: stepper 1 (seed Table 17).
+    pub const MOTOR_1: u8 = b'm';
+    /// `n …`: stepper 2 (seed Table 17).
+    pub const MOTOR_2: u8 = b'n';
+    /// `o`: read, set or save a start-up option.
+    pub const OPTION: u8 = b'o';
+    /// `p`: sensor power control and the power report.
+    pub const POWER: u8 = b'p';
+    /// `r`: a chunk of the last scan's ranges.
+    pub const RANGES: u8 = b'r';
+    /// `s`: status and versions.
+    pub const STATUS: u8 = b's';
+    /// `u`: unlock EEPROM writes.
+    pub const UNLOCK: u8 = b'u';
+    /// `w`: write EEPROM bytes.
+    pub const EEPROM_WRITE: u8 = b'w';
+    /// `x`: read EEPROM bytes.
+    pub const EEPROM_READ: u8 = b'x';
+    /// `y`: raw ADC values of all 32 inputs.
+    pub const ALL_ADC: u8 = b'y';
+    /// `z`: restart the module (through the watchdog) after the response.
+    pub const RESET: u8 = b'z';
+    /// `!`: the readiness announcement, an event with sequence number 0 (protocol §1.5).
+    pub const READY: u8 = b'!';
+
+    /// Every request opcode, in table order.
+    pub const ALL: [u8; 19] = [
+        ADC,
+        DISTANCE,
+        SCAN_CONFIG,
+        ALL_DISTANCES,
+        SCAN,
+        FAULTS,
+        GRID,
+        COMMIT_IMAGE,
+        MOTOR_1,
+        MOTOR_2,
+        OPTION,
+        POWER,
+        RANGES,
+        STATUS,
+        UNLOCK,
+        EEPROM_WRITE,
+        EEPROM_READ,
+        ALL_ADC,
+        RESET,
+    ];
+}
+
+/// The number of sensor inputs.
+pub const SENSOR_COUNT: u8 = 32;
+/// The most bytes one `w` request writes (half an EEPROM page).
+pub const EEPROM_WRITE_MAX: usize = 32;
+/// The most bytes one `x` request reads.
+pub const EEPROM_READ_MAX: u8 = 64;
+/// The key that `u` must carry, ASCII `EMR!` (protocol §3.12).
+pub const UNLOCK_KEY: [u8; 4] = *b"EMR!";
+
+/// A sensor input, 1 … 32. On the wire it is the character `'0' + n` (seed Table 17: `1` … `P`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct SensorId(u8);
+
+impl SensorId {
+    /// The head sensor's input.
+    pub const HEAD: Self = Self(1);
+
+    /// Input `number`, if it is 1 … 32.
+    #[must_use]
+    pub const fn new(number: u8) -> Option<Self> {
+        if number >= 1 && number <= SENSOR_COUNT { Some(Self(number)) } else { None }
+    }
+
+    /// Input for its wire character (`'1'` … `'P'`).
+    #[must_use]
+    pub const fn from_wire(byte: u8) -> Option<Self> {
+        match byte.checked_sub(b'0') {
+            Some(number) => Self::new(number),
+            None => None,
+        }
+    }
+
+    /// The input's number, 1 … 32.
+    #[must_use]
+    pub const fn number(self) -> u8 {
+        self.0
+    }
+
+    /// Zero-based index, 0 … 31.
+    #[must_use]
+    pub const fn index(self) -> usize {
+        (self.0 - 1) as usize
+    }
+
+    /// The wire character.
+    #[must_use]
+    pub const fn to_wire(self) -> u8 {
+        b'0' + self.0
+    }
+}
+
+/// One of the two steppers: `m` and `n` in seed Table 17.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MotorId {
+    /// Stepper 1, opcode `m`: the head's turntable.
+    One,
+    /// Stepper 2, opcode `n`: a second head or the tilt axis.
+    Two,
+}
+
+impl MotorId {
+    /// The opcode that addresses this motor.
+    #[must_use]
+    pub const fn opcode(self) -> u8 {
+        match self {
+            Self::One => opcode::MOTOR_1,
+            Self::Two => opcode::MOTOR_2,
+        }
+    }
+
+    /// Zero-based index.
+    #[must_use]
+    pub const fn index(self) -> usize {
+        match self {
+            Self::One => 0,
+            Self::Two => 1,
+        }
+    }
+}
+
+/// The ramp shapes of seed §6.6.4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum RampProfile {
+    /// Constant acceleration (a trapezoid in rate over time).
+    Linear = 0,
+    /// Rate approaching the target with a time constant τ.
+    Exponential = 1,
+    /// Piecewise-linear S-curve between support points: no jump in rate at its ends.
+    SCurve = 2,
+}
+
+impl RampProfile {
+    /// The profile for its wire byte.
+    #[must_use]
+    pub const fn from_byte(byte: u8) -> Option<Self> {
+        Some(match byte {
+            0 => Self::Linear,
+            1 => Self::Exponential,
+            2 => Self::SCurve,
+            _ => return None,
+        })
+    }
+}
+
+/// Ramp parameters of one motor ([protocol §3.6](../../../docs/protocol.md#36-motors-m-and-n)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RampConfig {
+    /// The ramp shape.
+    pub profile: RampProfile,
+    /// Start-stop rate n_s: the motor starts and stops at this rate without a ramp.
+    pub start_rate_sps: u16,
+    /// Target (cruise) rate n_0.
+    pub max_rate_sps: u16,
+    /// Acceleration in steps/s² for [`RampProfile::Linear`] and [`RampProfile::SCurve`]; the
+    /// time constant τ in milliseconds for [`RampProfile::Exponential`].
+    pub accel: u16,
+}
+
+/// What a motor request asks ([protocol §3.6](../../../docs/protocol.md#36-motors-m-and-n)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MotorCommand {
+    /// `a`: switch the motor off (after resetting the driver to its home state, seed §6.5.3).
+    Off,
+    /// `e`: switch the motor on.
+    On,
+    /// `h`: half-step mode.
+    HalfStep,
+    /// `v`: full-step mode.
+    FullStep,
+    /// `l`: direction left (counter-clockwise seen from above).
+    Left,
+    /// `r`: direction right (clockwise).
+    Right,
+    /// `s`: one step in the set direction.
+    Step,
+    /// `t` + i32: turn the head to an absolute angle, in hundredths of a degree.
+    MoveTo {
+        /// Head angle, 0.01° units.
+        angle_cdeg: i32,
+    },
+    /// `g` + i32: go to an absolute motor step position.
+    GoTo {
+        /// Motor steps from the zero position.
+        position_steps: i32,
+    },
+    /// `x`: decelerate and stop.
+    Stop,
+    /// `z`: declare the current position the zero position.
+    Zero,
+    /// `c` + ramp: set the ramp parameters.
+    Configure(RampConfig),
+    /// `q`: report the motor's state (every motor request answers with it).
+    Query,
+}
+
+impl MotorCommand {
+    /// The sub-command character.
+    #[must_use]
+    pub const fn code(&self) -> u8 {
+        match self {
+            Self::Off => b'a',
+            Self::On => b'e',
+            Self::HalfStep => b'h',
+            Self::FullStep => b'v',
+            Self::Left => b'l',
+            Self::Right => b'r',
+            Self::Step => b's',
+            Self::MoveTo { .. } => b't',
+            Self::GoTo { .. } => b'g',
+            Self::Stop => b'x',
+            Self::Zero => b'z',
+            Self::Configure(_) => b'c',
+            Self::Query => b'q',
+        }
+    }
+}
+
+/// How the head collects a scan (seed §5.1.1; [protocol §3.3](../../../docs/protocol.md#33-scan-configuration-c)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ScanMode {
+    /// Move one segment, wait for a fresh sensor cycle, measure: the seed's method.
+    StepAndMeasure = 0,
+    /// Turn at a constant rate matched to the sensor cycle; each sample is tagged with the
+    /// angle at its middle.
+    Continuous = 1,
+}
+
+/// The cell format of a local map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum GridKind {
+    /// One bit per cell: obstacle or not (seed §5.1.1).
+    Occupancy = 0,
+    /// Two bits per cell: unknown, free or occupied.
+    Ternary = 1,
+}
+
+impl GridKind {
+    /// The kind for its wire byte.
+    #[must_use]
+    pub const fn from_byte(byte: u8) -> Option<Self> {
+        match byte {
+            0 => Some(Self::Occupancy),
+            1 => Some(Self::Ternary),
+            _ => None,
+        }
+    }
+}
+
+/// Scan parameters ([protocol §3.3](../../../docs/protocol.md#33-scan-configuration-c)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ScanConfig {
+    /// The scanned range Δφ, 0.01° units (1 … 36000).
+    pub range_cdeg: u16,
+    /// The segment Δε between two measurements, 0.01° units (≥ 1, ≤ the range).
+    pub step_cdeg: u16,
+    /// The head angle of the first measurement, 0.01° units (−18000 … 18000).
+    pub start_cdeg: i16,
+    /// Edge length of a map cell l_r, millimetres (≥ 1).
+    pub cell_mm: u16,
+    /// Samples per angle (1 … 15); the module reports their median.
+    pub samples: u8,
+    /// How the head moves.
+    pub mode: ScanMode,
+    /// The map's cell format.
+    pub grid: GridKind,
+}
+
+impl ScanConfig {
+    /// Wire length.
+    pub const LEN: usize = 11;
+    /// The most samples per angle.
+    pub const MAX_SAMPLES: u8 = 15;
+
+    fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
+        let at = reader.index();
+        let range_cdeg = reader.u16()?;
+        if range_cdeg == 0 || range_cdeg > 36000 {
+            return Err(ErrorReply::bad_argument(at));
+        }
+        let at = reader.index();
+        let step_cdeg = reader.u16()?;
+        if step_cdeg == 0 || step_cdeg > range_cdeg {
+            return Err(ErrorReply::bad_argument(at));
+        }
+        let at = reader.index();
+        let start_cdeg = reader.i16()?;
+        if !(-18000..=18000).contains(&start_cdeg) {
+            return Err(ErrorReply::bad_argument(at));
+        }
+        let at = reader.index();
+        let cell_mm = reader.u16()?;
+        if cell_mm == 0 {
+            return Err(ErrorReply::bad_argument(at));
+        }
+        let at = reader.index();
+        let samples = reader.u8()?;
+        if samples == 0 || samples > Self::MAX_SAMPLES {
+            return Err(ErrorReply::bad_argument(at));
+        }
+        let at = reader.index();
+        let mode = match reader.u8()? {
+            0 => ScanMode::StepAndMeasure,
+            1 => ScanMode::Continuous,
+            _ => return Err(ErrorReply::bad_argument(at)),
+        };
+        let at = reader.index();
+        let grid = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+        Ok(Self { range_cdeg, step_cdeg, start_cdeg, cell_mm, samples, mode, grid })
+    }
+
+    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
+        writer.u16(self.range_cdeg)?;
+        writer.u16(self.step_cdeg)?;
+        writer.i16(self.start_cdeg)?;
+        writer.u16(self.cell_mm)?;
+        writer.u8(self.samples)?;
+        writer.u8(self.mode as u8)?;
+        writer.u8(self.grid as u8)
+    }
+
+    /// The number of measurements: `Δφ/Δε + 1` (both ends included), or `Δφ/Δε` for a full
+    /// turn, whose end is its start.
+    #[must_use]
+    pub const fn points(&self) -> u16 {
+        let segments = self.range_cdeg / self.step_cdeg;
+        if self.range_cdeg == 36000 { segments } else { segments + 1 }
+    }
+}
+
+/// What a `p` request asks ([protocol §3.10](../../../docs/protocol.md#310-power-p)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PowerCommand {
+    /// `p`: report only.
+    Query,
+    /// `p 0x00`: switch every sensor off.
+    AllOff,
+    /// `p n`: power sensor n alone (seed §6.5.1: one sensor at a time).
+    Sensor(SensorId),
+    /// `p 'd'`: drive mode, the fixed sensors polled round-robin.
+    Drive,
+}
+
+/// What an `o` request asks ([protocol §3.11](../../../docs/protocol.md#311-options-o)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum OptionCommand {
+    /// `o k`: read option k.
+    Get {
+        /// The option key.
+        key: u8,
+    },
+    /// `o k v`: set option k to v (effective at once; stored by [`OptionCommand::Save`]).
+    Set {
+        /// The option key.
+        key: u8,
+        /// The new value.
+        value: u16,
+    },
+    /// `o 0xFF`: store all options, the scan configuration and the ramps as start-up variables.
+    Save,
+}
+
+/// Option keys ([protocol §3.11](../../../docs/protocol.md#311-options-o)).
+pub mod option_key {
+    /// The module's 7-bit I²C slave address (0x08 … 0x77).
+    pub const I2C_ADDRESS: u8 = 1;
+    /// Period of the round-robin poll in drive mode, milliseconds.
+    pub const DRIVE_POLL_MS: u8 = 2;
+    /// Idle time after which the steppers are reset to home and disabled, milliseconds.
+    pub const MOTOR_IDLE_OFF_MS: u8 = 3;
+    /// The key that saves everything.
+    pub const SAVE: u8 = 0xFF;
+}
+
+/// A request ([protocol §3](../../../docs/protocol.md#3-requests)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Request<'a> {
+    /// `a n`: raw reading of an input.
+    Adc(SensorId),
+    /// `b n`: distance of an input.
+    Distance(SensorId),
+    /// `y`: raw readings of all inputs.
+    AllAdc,
+    /// `d`: distances of all inputs.
+    AllDistances,
+    /// `e`: start a scan with the current configuration.
+    Scan,
+    /// `m …` / `n …`: a motor command.
+    Motor(MotorId, MotorCommand),
+    /// `s`: status.
+    Status,
+    /// `f`: fault report.
+    Faults,
+    /// `c`: read the scan configuration.
+    GetScanConfig,
+    /// `c` + config: set it.
+    SetScanConfig(ScanConfig),
+    /// `r` + u16: ranges of the last scan from sample `first` on.
+    Ranges {
+        /// Index of the first sample wanted.
+        first: u16,
+    },
+    /// `g` + kind + u16: bytes of the last local map from `offset` on.
+    Grid {
+        /// The cell format wanted.
+        kind: GridKind,
+        /// Byte offset into the packed grid.
+        offset: u16,
+    },
+    /// `x` + u16 + u8: read EEPROM bytes.
+    EepromRead {
+        /// First byte address.
+        address: u16,
+        /// Number of bytes, 1 … [`EEPROM_READ_MAX`].
+        len: u8,
+    },
+    /// `u` + key: unlock EEPROM writes ([protocol §3.12](../../../docs/protocol.md#312-eeprom-x-u-w-l)).
+    Unlock,
+    /// `w` + u16 + bytes: write EEPROM bytes (within one 64-byte page).
+    EepromWrite {
+        /// First byte address.
+        address: u16,
+        /// 1 … [`EEPROM_WRITE_MAX`] bytes.
+        data: &'a [u8],
+    },
+    /// `l` + n + model: validate the uploaded image of input n and make it active.
+    CommitImage {
+        /// The input whose slot receives the image.
+        sensor: SensorId,
+        /// The sensor model id the host believes the image is for.
+        model: u8,
+    },
+    /// `p …`: power control.
+    Power(PowerCommand),
+    /// `o …`: options.
+    Option(OptionCommand),
+    /// `z`: restart.
+    Reset,
+}
+
+impl<'a> Request<'a> {
+    /// The opcode byte.
+    #[must_use]
+    pub const fn opcode(&self) -> u8 {
+        match self {
+            Self::Adc(_) => opcode::ADC,
+            Self::Distance(_) => opcode::DISTANCE,
+            Self::AllAdc => opcode::ALL_ADC,
+            Self::AllDistances => opcode::ALL_DISTANCES,
+            Self::Scan => opcode::SCAN,
+            Self::Motor(motor, _) => motor.opcode(),
+            Self::Status => opcode::STATUS,
+            Self::Faults => opcode::FAULTS,
+            Self::GetScanConfig | Self::SetScanConfig(_) => opcode::SCAN_CONFIG,
+            Self::Ranges { .. } => opcode::RANGES,
+            Self::Grid { .. } => opcode::GRID,
+            Self::EepromRead { .. } => opcode::EEPROM_READ,
+            Self::Unlock => opcode::UNLOCK,
+            Self::EepromWrite { .. } => opcode::EEPROM_WRITE,
+            Self::CommitImage { .. } => opcode::COMMIT_IMAGE,
+            Self::Power(_) => opcode::POWER,
+            Self::Option(_) => opcode::OPTION,
+            Self::Reset => opcode::RESET,
+        }
+    }
+
+    /// Parses an opcode and its arguments.
+    ///
+    /// # Errors
+    /// [`ErrorCode::UnknownOpcode`] for an opcode (or motor sub-command) not in the table;
+    /// [`ErrorCode::BadArgument`], with the index of the first bad argument byte as detail
+    /// (the argument count when one is missing or left over), otherwise.
+    pub fn parse(op: u8, args: &'a [u8]) -> Result<Self, ErrorReply> {
+        let mut reader = Reader::new(args);
+        let request = match op {
+            opcode::ADC => Self::Adc(sensor(&mut reader)?),
+            opcode::DISTANCE => Self::Distance(sensor(&mut reader)?),
+            opcode::ALL_ADC => Self::AllAdc,
+            opcode::ALL_DISTANCES => Self::AllDistances,
+            opcode::SCAN => Self::Scan,
+            opcode::MOTOR_1 => Self::Motor(MotorId::One, motor_command(&mut reader)?),
+            opcode::MOTOR_2 => Self::Motor(MotorId::Two, motor_command(&mut reader)?),
+            opcode::STATUS => Self::Status,
+            opcode::FAULTS => Self::Faults,
+            opcode::SCAN_CONFIG if reader.is_empty() => Self::GetScanConfig,
+            opcode::SCAN_CONFIG => Self::SetScanConfig(ScanConfig::parse(&mut reader)?),
+            opcode::RANGES => Self::Ranges { first: reader.u16()? },
+            opcode::GRID => {
+                let at = reader.index();
+                let kind = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+                Self::Grid { kind, offset: reader.u16()? }
+            }
+            opcode::EEPROM_READ => {
+                let address = reader.u16()?;
+                let at = reader.index();
+                let len = reader.u8()?;
+                if len == 0 || len > EEPROM_READ_MAX {
+                    return Err(ErrorReply::bad_argument(at));
+                }
+                Self::EepromRead { address, len }
+            }
+            opcode::UNLOCK => {
+                if reader.take::<4>()? != UNLOCK_KEY {
+                    return Err(ErrorReply::bad_argument(0));
+                }
+                Self::Unlock
+            }
+            opcode::EEPROM_WRITE => {
+                let address = reader.u16()?;
+                let at = reader.index();
+                let data = reader.rest();
+                if data.is_empty() || data.len() > EEPROM_WRITE_MAX {
+                    return Err(ErrorReply::bad_argument(at));
+                }
+                Self::EepromWrite { address, data }
+            }
+            opcode::COMMIT_IMAGE => Self::CommitImage { sensor: sensor(&mut reader)?, model: reader.u8()? },
+            opcode::POWER => Self::Power(match reader.is_empty() {
+                true => PowerCommand::Query,
+                false => match reader.u8()? {
+                    0 => PowerCommand::AllOff,
+                    b'd' => PowerCommand::Drive,
+                    byte => PowerCommand::Sensor(SensorId::from_wire(byte).ok_or(ErrorReply::bad_argument(0))?),
+                },
+            }),
+            opcode::OPTION => {
+                let key = reader.u8()?;
+                Self::Option(match (key, reader.is_empty()) {
+                    (option_key::SAVE, true) => OptionCommand::Save,
+                    (option_key::SAVE, false) => return Err(ErrorReply::bad_argument(1)),
+                    (key, true) => OptionCommand::Get { key },
+                    (key, false) => OptionCommand::Set { key, value: reader.u16()? },
+                })
+            }
+            opcode::RESET => Self::Reset,
+            other => return Err(ErrorReply::new(ErrorCode::UnknownOpcode, other)),
+        };
+        reader.finish()?;
+        Ok(request)
+    }
+
+    /// Writes the opcode and the arguments; returns the number of bytes written.
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter than [`Request::buffer_len`].
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let mut writer = Writer::new(buffer);
+        writer.u8(self.opcode())?;
+        match *self {
+            Self::Adc(sensor) | Self::Distance(sensor) => writer.u8(sensor.to_wire())?,
+            Self::AllAdc
+            | Self::AllDistances
+            | Self::Scan
+            | Self::Status
+            | Self::Faults
+            | Self::GetScanConfig
+            | Self::Reset => {}
+            Self::Motor(_, command) => {
+                writer.u8(command.code())?;
+                match command {
+                    MotorCommand::MoveTo { angle_cdeg } => writer.i32(angle_cdeg)?,
+                    MotorCommand::GoTo { position_steps } => writer.i32(position_steps)?,
+                    MotorCommand::Configure(ramp) => {
+                        writer.u8(ramp.profile as u8)?;
+                        writer.u16(ramp.start_rate_sps)?;
+                        writer.u16(ramp.max_rate_sps)?;
+                        writer.u16(ramp.accel)?;
+                    }
+                    _ => {}
+                }
+            }
+            Self::SetScanConfig(config) => config.emit(&mut writer)?,
+            Self::Ranges { first } => writer.u16(first)?,
+            Self::Grid { kind, offset } => {
+                writer.u8(kind as u8)?;
+                writer.u16(offset)?;
+            }
+            Self::EepromRead { address, len } => {
+                writer.u16(address)?;
+                writer.u8(len)?;
+            }
+            Self::Unlock => writer.bytes(&UNLOCK_KEY)?,
+            Self::EepromWrite { address, data } => {
+                writer.u16(address)?;
+                writer.bytes(data)?;
+            }
+            Self::CommitImage { sensor, model } => {
+                writer.u8(sensor.to_wire())?;
+                writer.u8(model)?;
+            }
+            Self::Power(command) => match command {
+                PowerCommand::Query => {}
+                PowerCommand::AllOff => writer.u8(0)?,
+                PowerCommand::Drive => writer.u8(b'd')?,
+                PowerCommand::Sensor(sensor) => writer.u8(sensor.to_wire())?,
+            },
+            Self::Option(command) => match command {
+                OptionCommand::Get { key } => writer.u8(key)?,
+                OptionCommand::Set { key, value } => {
+                    writer.u8(key)?;
+                    writer.u16(value)?;
+                }
+                OptionCommand::Save => writer.u8(option_key::SAVE)?,
+            },
+        }
+        Ok(writer.len())
+    }
+
+    /// The number of bytes [`Request::emit`] writes (opcode included).
+    #[must_use]
+    pub fn buffer_len(&self) -> usize {
+        let mut scratch = [0u8; 1 + crate::MAX_PAYLOAD];
+        self.emit(&mut scratch).unwrap_or(scratch.len())
+    }
+}
+
+fn sensor(reader: &mut Reader<'_>) -> Result<SensorId, ErrorReply> {
+    let at = reader.index();
+    SensorId::from_wire(reader.u8()?).ok_or(ErrorReply::bad_argument(at))
+}
+
+fn motor_command(reader: &mut Reader<'_>) -> Result<MotorCommand, ErrorReply> {
+    let code = reader.u8()?;
+    Ok(match code {
+        b'a' => MotorCommand::Off,
+        b'e' => MotorCommand::On,
+        b'h' => MotorCommand::HalfStep,
+        b'v' => MotorCommand::FullStep,
+        b'l' => MotorCommand::Left,
+        b'r' => MotorCommand::Right,
+        b's' => MotorCommand::Step,
+        b't' => MotorCommand::MoveTo { angle_cdeg: reader.i32()? },
+        b'g' => MotorCommand::GoTo { position_steps: reader.i32()? },
+        b'x' => MotorCommand::Stop,
+        b'z' => MotorCommand::Zero,
+        b'q' => MotorCommand::Query,
+        b'c' => {
+            let at = reader.index();
+            let profile = RampProfile::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+            let start_rate_sps = reader.u16()?;
+            let max_rate_sps = reader.u16()?;
+            let accel = reader.u16()?;
+            MotorCommand::Configure(RampConfig { profile, start_rate_sps, max_rate_sps, accel })
+        }
+        _ => return Err(ErrorReply::new(ErrorCode::UnknownOpcode, code)),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bytes(request: &Request<'_>) -> Vec<u8> {
+        let mut buffer = [0u8; 80];
+        let len = request.emit(&mut buffer).unwrap();
+        buffer[..len].to_vec()
+    }
+
+    #[test]
+    fn table_17_requests_should_construct_their_original_bytes() {
+        let s = |n| SensorId::new(n).unwrap();
+        assert_eq!(bytes(&Request::Adc(s(1))), [0x61, 0x31]);
+        assert_eq!(bytes(&Request::Adc(s(32))), [0x61, 0x50]);
+        assert_eq!(bytes(&Request::Distance(s(10))), [0x62, 0x3A]);
+        assert_eq!(bytes(&Request::Scan), [0x65]);
+        let m = |c| bytes(&Request::Motor(MotorId::One, c));
+        assert_eq!(m(MotorCommand::Off), [0x6D, 0x61]);
+        assert_eq!(m(MotorCommand::On), [0x6D, 0x65]);
+        assert_eq!(m(MotorCommand::HalfStep), [0x6D, 0x68]);
+        assert_eq!(m(MotorCommand::Left), [0x6D, 0x6C]);
+        assert_eq!(m(MotorCommand::Right), [0x6D, 0x72]);
+        assert_eq!(m(MotorCommand::Step), [0x6D, 0x73]);
+        assert_eq!(m(MotorCommand::FullStep), [0x6D, 0x76]);
+        assert_eq!(bytes(&Request::Motor(MotorId::Two, MotorCommand::Step)), [0x6E, 0x73]);
+    }
+
+    #[test]
+    fn table_17_requests_should_deconstruct() {
+        assert_eq!(Request::parse(0x61, &[0x50]), Ok(Request::Adc(SensorId::new(32).unwrap())));
+        assert_eq!(Request::parse(0x6E, &[0x61]), Ok(Request::Motor(MotorId::Two, MotorCommand::Off)));
+        assert_eq!(Request::parse(0x65, &[]), Ok(Request::Scan));
+    }
+
+    #[test]
+    fn sensor_numbers_outside_1_to_32_should_be_bad_arguments() {
+        for byte in [b'0', b'Q', 0x00, 0xFF, b'/'] {
+            assert_eq!(Request::parse(b'a', &[byte]), Err(ErrorReply::bad_argument(0)));
+        }
+        assert_eq!(Request::parse(b'b', &[]), Err(ErrorReply::bad_argument(0)));
+        assert_eq!(Request::parse(b'b', b"12"), Err(ErrorReply::bad_argument(1)));
+    }
+
+    #[test]
+    fn unknown_opcodes_should_be_refused_with_the_opcode_as_detail() {
+        assert_eq!(Request::parse(b'Q', &[]), Err(ErrorReply::new(ErrorCode::UnknownOpcode, b'Q')));
+        assert_eq!(
+            Request::parse(b'm', b"k"),
+            Err(ErrorReply::new(ErrorCode::UnknownOpcode, b'k'))
+        );
+    }
+
+    #[test]
+    fn scan_config_should_refuse_a_step_larger_than_the_range() {
+        let config = ScanConfig {
+            range_cdeg: 18000,
+            step_cdeg: 180,
+            start_cdeg: -9000,
+            cell_mm: 50,
+            samples: 3,
+            mode: ScanMode::StepAndMeasure,
+            grid: GridKind::Occupancy,
+        };
+        assert_eq!(config.points(), 101);
+        let mut raw = bytes(&Request::SetScanConfig(config));
+        assert_eq!(Request::parse(raw[0], &raw[1..]), Ok(Request::SetScanConfig(config)));
+        raw[3..5].copy_from_slice(&20000u16.to_le_bytes());
+        assert_eq!(Request::parse(raw[0], &raw[1..]), Err(ErrorReply::bad_argument(2)));
+    }
+
+    #[test]
+    fn eeprom_write_should_refuse_empty_and_oversized_data() {
+        assert_eq!(Request::parse(b'w', &[0, 0]), Err(ErrorReply::bad_argument(2)));
+        assert_eq!(Request::parse(b'w', &[0; 35]), Err(ErrorReply::bad_argument(2)));
+        assert!(Request::parse(b'w', &[0; 34]).is_ok());
+    }
+
+    #[test]
+    fn unlock_should_require_the_key() {
+        assert_eq!(Request::parse(b'u', b"EMR!"), Ok(Request::Unlock));
+        assert_eq!(Request::parse(b'u', b"EMR?"), Err(ErrorReply::bad_argument(0)));
+    }
+}

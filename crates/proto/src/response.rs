@@ -1,0 +1,819 @@
+//! Responses and events, module to host ([protocol §4](../../../docs/protocol.md#4-responses)).
+//!
+//! Which payload a successful response carries follows from its opcode alone, so a response can
+//! be decoded without knowing the request.
+
+use crate::request::{GridKind, RampProfile, ScanConfig, ScanMode, SENSOR_COUNT, opcode};
+use crate::wire::{BufferTooSmall, Reader, Writer};
+use crate::{ErrorCode, ErrorReply};
+
+/// The microcontroller a firmware was built for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mcu {
+    /// ATmega328P (Arduino Uno/Nano class), the default build.
+    Atmega328p,
+    /// ATmega16, a pin-compatible successor of the seed's ATmega8535.
+    Atmega16,
+    /// ATmega32, likewise with 32 KiB flash.
+    Atmega32,
+    /// The module's logic compiled for the host, running against the simulated board.
+    HostSimulation,
+    /// A value this version does not know.
+    Unknown(u8),
+}
+
+impl Mcu {
+    /// The wire byte.
+    #[must_use]
+    pub const fn to_byte(self) -> u8 {
+        match self {
+            Self::Atmega328p => 1,
+            Self::Atmega16 => 2,
+            Self::Atmega32 => 3,
+            Self::HostSimulation => 0x80,
+            Self::Unknown(byte) => byte,
+        }
+    }
+
+    /// The MCU for a wire byte.
+    #[must_use]
+    pub const fn from_byte(byte: u8) -> Self {
+        match byte {
+            1 => Self::Atmega328p,
+            2 => Self::Atmega16,
+            3 => Self::Atmega32,
+            0x80 => Self::HostSimulation,
+            other => Self::Unknown(other),
+        }
+    }
+
+    /// The name avr-gcc and simavr use (`host` for the simulation).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Atmega328p => "atmega328p",
+            Self::Atmega16 => "atmega16",
+            Self::Atmega32 => "atmega32",
+            Self::HostSimulation => "host",
+            Self::Unknown(_) => "unknown",
+        }
+    }
+}
+
+/// What the module is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModuleState {
+    /// Start-up (seed §6.6.2) has not finished.
+    Starting,
+    /// Waiting for a command.
+    Ready,
+    /// A scan runs.
+    Scanning,
+    /// A motor moves on its own (a `t` or `g` move).
+    Moving,
+    /// A fault stopped a part of the module; see `f`.
+    Fault,
+    /// A value this version does not know.
+    Unknown(u8),
+}
+
+impl ModuleState {
+    /// The wire byte.
+    #[must_use]
+    pub const fn to_byte(self) -> u8 {
+        match self {
+            Self::Starting => 0,
+            Self::Ready => 1,
+            Self::Scanning => 2,
+            Self::Moving => 3,
+            Self::Fault => 4,
+            Self::Unknown(byte) => byte,
+        }
+    }
+
+    /// The state for a wire byte.
+    #[must_use]
+    pub const fn from_byte(byte: u8) -> Self {
+        match byte {
+            0 => Self::Starting,
+            1 => Self::Ready,
+            2 => Self::Scanning,
+            3 => Self::Moving,
+            4 => Self::Fault,
+            other => Self::Unknown(other),
+        }
+    }
+
+    /// A short English name.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Ready => "ready",
+            Self::Scanning => "scanning",
+            Self::Moving => "moving",
+            Self::Fault => "fault",
+            Self::Unknown(_) => "unknown",
+        }
+    }
+}
+
+/// Defines a transparent bit-set newtype over `u8` with named flags.
+macro_rules! flags {
+    ($(#[$meta:meta])* $name:ident { $($(#[$fmeta:meta])* $flag:ident = $bit:expr,)* }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+        pub struct $name(pub u8);
+
+        impl $name {
+            $($(#[$fmeta])* pub const $flag: Self = Self(1 << $bit);)*
+
+            /// Whether every flag of `other` is set.
+            #[must_use]
+            pub const fn contains(self, other: Self) -> bool {
+                self.0 & other.0 == other.0
+            }
+
+            /// `self` with the flags of `other` set or cleared.
+            #[must_use]
+            pub const fn with(self, other: Self, on: bool) -> Self {
+                if on { Self(self.0 | other.0) } else { Self(self.0 & !other.0) }
+            }
+        }
+    };
+}
+
+flags! {
+    /// Why the MCU last started (the AVR's MCUSR bits).
+    ResetCause {
+        /// Power-on reset.
+        POWER_ON = 0,
+        /// The external reset pin.
+        EXTERNAL = 1,
+        /// Brown-out.
+        BROWN_OUT = 2,
+        /// The watchdog expired (a hang, or a `z` request).
+        WATCHDOG = 3,
+    }
+}
+
+flags! {
+    /// Module-wide conditions in [`Status`].
+    StatusFlags {
+        /// The EEPROM answered at start-up.
+        EEPROM_PRESENT = 0,
+        /// EEPROM writes are unlocked.
+        EEPROM_UNLOCKED = 1,
+        /// The start-up variables were loaded from the EEPROM (else defaults are in use).
+        OPTIONS_LOADED = 2,
+        /// A fault is latched; `f` says which.
+        FAULT_LATCHED = 3,
+        /// A finished scan's ranges and map are available.
+        SCAN_AVAILABLE = 4,
+        /// The EEPROM's write-protect is on (writes fail).
+        EEPROM_WRITE_PROTECTED = 5,
+    }
+}
+
+/// The state of one input's network-image slot ([protocol §4.3](../../../docs/protocol.md#43-status-s)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SlotState {
+    /// No image assigned.
+    Empty,
+    /// Copy A is valid and in use.
+    ValidA,
+    /// Copy B is valid and in use.
+    ValidB,
+    /// The image failed its CRC.
+    BadCrc,
+    /// The image is for another sensor model or ADC than the slot.
+    WrongModel,
+    /// The image's format or topology is not supported.
+    Unsupported,
+    /// The EEPROM could not be read.
+    Unreadable,
+    /// A value this version does not know.
+    Unknown(u8),
+}
+
+impl SlotState {
+    /// The 4-bit wire value.
+    #[must_use]
+    pub const fn to_nibble(self) -> u8 {
+        match self {
+            Self::Empty => 0,
+            Self::ValidA => 1,
+            Self::ValidB => 2,
+            Self::BadCrc => 3,
+            Self::WrongModel => 4,
+            Self::Unsupported => 5,
+            Self::Unreadable => 6,
+            Self::Unknown(value) => value & 0x0F,
+        }
+    }
+
+    /// The state for a 4-bit wire value.
+    #[must_use]
+    pub const fn from_nibble(nibble: u8) -> Self {
+        match nibble & 0x0F {
+            0 => Self::Empty,
+            1 => Self::ValidA,
+            2 => Self::ValidB,
+            3 => Self::BadCrc,
+            4 => Self::WrongModel,
+            5 => Self::Unsupported,
+            6 => Self::Unreadable,
+            other => Self::Unknown(other),
+        }
+    }
+
+    /// Whether a valid image is in use.
+    #[must_use]
+    pub const fn is_valid(self) -> bool {
+        matches!(self, Self::ValidA | Self::ValidB)
+    }
+}
+
+/// The `s` response and the payload of the readiness event ([protocol §4.3](../../../docs/protocol.md#43-status-s)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Status {
+    /// [`crate::PROTOCOL_VERSION`] of the module.
+    pub protocol_version: u8,
+    /// Firmware version: major, minor, patch.
+    pub firmware_version: [u8; 3],
+    /// The MCU the firmware runs on.
+    pub mcu: Mcu,
+    /// What the module does.
+    pub state: ModuleState,
+    /// Why it last started.
+    pub reset_cause: ResetCause,
+    /// Module-wide conditions.
+    pub flags: StatusFlags,
+    /// Milliseconds since start-up (wraps after 49 days).
+    pub uptime_ms: u32,
+    /// The last error code the module sent (0 for none).
+    pub last_error: u8,
+    /// The network-image slot of each input, index 0 = input 1.
+    pub slots: [SlotState; SENSOR_COUNT as usize],
+}
+
+impl Status {
+    /// Wire length.
+    pub const LEN: usize = 13 + SENSOR_COUNT as usize / 2;
+
+    fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
+        let protocol_version = reader.u8()?;
+        let firmware_version = reader.take::<3>()?;
+        let mcu = Mcu::from_byte(reader.u8()?);
+        let state = ModuleState::from_byte(reader.u8()?);
+        let reset_cause = ResetCause(reader.u8()?);
+        let flags = StatusFlags(reader.u8()?);
+        let uptime_ms = reader.u32()?;
+        let last_error = reader.u8()?;
+        let packed = reader.take::<{ SENSOR_COUNT as usize / 2 }>()?;
+        let slots = core::array::from_fn(|i| {
+            let byte = packed[i / 2];
+            SlotState::from_nibble(if i % 2 == 0 { byte } else { byte >> 4 })
+        });
+        Ok(Self {
+            protocol_version,
+            firmware_version,
+            mcu,
+            state,
+            reset_cause,
+            flags,
+            uptime_ms,
+            last_error,
+            slots,
+        })
+    }
+
+    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
+        writer.u8(self.protocol_version)?;
+        writer.bytes(&self.firmware_version)?;
+        writer.u8(self.mcu.to_byte())?;
+        writer.u8(self.state.to_byte())?;
+        writer.u8(self.reset_cause.0)?;
+        writer.u8(self.flags.0)?;
+        writer.u32(self.uptime_ms)?;
+        writer.u8(self.last_error)?;
+        for pair in self.slots.chunks(2) {
+            let low = pair.first().map_or(0, |s| s.to_nibble());
+            let high = pair.get(1).map_or(0, |s| s.to_nibble());
+            writer.u8(low | high << 4)?;
+        }
+        Ok(())
+    }
+}
+
+flags! {
+    /// Latched fault conditions in [`FaultReport`].
+    FaultFlags {
+        /// Stepper 1 reported over-temperature or overload and was switched off.
+        MOTOR_1 = 0,
+        /// Stepper 2 likewise.
+        MOTOR_2 = 1,
+        /// A sensor's output is stuck or its cable broken; see `faulty_sensors`.
+        SENSOR = 2,
+        /// The I²C bus timed out or was held.
+        I2C_BUS = 3,
+        /// The EEPROM did not answer or refused a write.
+        EEPROM = 4,
+        /// A scan was aborted by a fault.
+        SCAN_ABORTED = 5,
+    }
+}
+
+/// The `f` response: counters since start-up and latched faults
+/// ([protocol §4.4](../../../docs/protocol.md#44-faults-f)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct FaultReport {
+    /// Latched faults (cleared by `f` itself).
+    pub flags: FaultFlags,
+    /// Inputs found faulty, bit n-1 = input n.
+    pub faulty_sensors: u32,
+    /// Valid frames received.
+    pub frames_ok: u16,
+    /// Frames refused for their CRC.
+    pub crc_errors: u16,
+    /// Frames refused as malformed or too short.
+    pub malformed: u16,
+    /// Frames longer than the receive buffer.
+    pub too_long: u16,
+    /// Bytes lost because the receive ring buffer was full.
+    pub rx_overruns: u16,
+    /// The last error code sent, and its detail byte.
+    pub last_error: [u8; 2],
+}
+
+impl FaultReport {
+    /// Wire length.
+    pub const LEN: usize = 17;
+
+    fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
+        Ok(Self {
+            flags: FaultFlags(reader.u8()?),
+            faulty_sensors: reader.u32()?,
+            frames_ok: reader.u16()?,
+            crc_errors: reader.u16()?,
+            malformed: reader.u16()?,
+            too_long: reader.u16()?,
+            rx_overruns: reader.u16()?,
+            last_error: reader.take()?,
+        })
+    }
+
+    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
+        writer.u8(self.flags.0)?;
+        writer.u32(self.faulty_sensors)?;
+        writer.u16(self.frames_ok)?;
+        writer.u16(self.crc_errors)?;
+        writer.u16(self.malformed)?;
+        writer.u16(self.too_long)?;
+        writer.u16(self.rx_overruns)?;
+        writer.bytes(&self.last_error)
+    }
+}
+
+flags! {
+    /// Motor conditions in [`MotorStatus`].
+    MotorFlags {
+        /// The driver is enabled (the motor is powered).
+        ENABLED = 0,
+        /// Half-step mode (else full-step).
+        HALF_STEP = 1,
+        /// The set direction is right (clockwise).
+        RIGHT = 2,
+        /// A move is in progress.
+        MOVING = 3,
+        /// Holding at reduced current.
+        REDUCED_CURRENT = 4,
+        /// The driver signals its home state (L297 HOME output).
+        HOME = 5,
+        /// Over-temperature or overload switched the motor off.
+        FAULT = 6,
+    }
+}
+
+/// The answer to every motor request ([protocol §4.6](../../../docs/protocol.md#46-motor-status)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct MotorStatus {
+    /// Conditions.
+    pub flags: MotorFlags,
+    /// The ramp shape in use.
+    pub profile: RampProfile,
+    /// Position in motor steps from the zero position.
+    pub position_steps: i32,
+    /// The position the motor is heading for (equal to `position_steps` when idle).
+    pub target_steps: i32,
+    /// The current step interval in timer ticks (0 when standing).
+    pub interval_ticks: u16,
+}
+
+impl MotorStatus {
+    /// Wire length.
+    pub const LEN: usize = 12;
+
+    fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
+        let flags = MotorFlags(reader.u8()?);
+        let at = reader.index();
+        let profile = RampProfile::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+        Ok(Self {
+            flags,
+            profile,
+            position_steps: reader.i32()?,
+            target_steps: reader.i32()?,
+            interval_ticks: reader.u16()?,
+        })
+    }
+
+    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
+        writer.u8(self.flags.0)?;
+        writer.u8(self.profile as u8)?;
+        writer.i32(self.position_steps)?;
+        writer.i32(self.target_steps)?;
+        writer.u16(self.interval_ticks)
+    }
+}
+
+flags! {
+    /// Per-reading conditions.
+    Quality {
+        /// No valid distance: outside the rated range or on the near (ambiguous) branch.
+        OUT_OF_RANGE = 0,
+        /// The samples disagreed by more than the noise allows (spikes were rejected).
+        NOISY = 1,
+        /// The input has no valid network image; no distance could be computed.
+        NO_IMAGE = 2,
+        /// The sensor was still warming up; the reading was delayed until valid.
+        WARMED_UP = 3,
+        /// The input is marked faulty.
+        FAULTY = 4,
+    }
+}
+
+/// A distance reading.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Distance {
+    /// The distance in millimetres (0 when there is none, see `quality`).
+    pub distance_mm: u16,
+    /// The raw ADC value it was computed from.
+    pub raw: u16,
+    /// Conditions.
+    pub quality: Quality,
+}
+
+/// One sample of a scan: angle, range and quality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RangeSample {
+    /// Head angle of the sample, 0.01° units.
+    pub angle_cdeg: i16,
+    /// Range in millimetres (0 = no return).
+    pub range_mm: u16,
+    /// Conditions.
+    pub quality: Quality,
+}
+
+impl RangeSample {
+    /// Wire length.
+    pub const LEN: usize = 5;
+
+    /// Decodes one sample from its 5 bytes.
+    #[must_use]
+    pub const fn from_bytes(bytes: [u8; 5]) -> Self {
+        Self {
+            angle_cdeg: i16::from_le_bytes([bytes[0], bytes[1]]),
+            range_mm: u16::from_le_bytes([bytes[2], bytes[3]]),
+            quality: Quality(bytes[4]),
+        }
+    }
+
+    /// The 5 wire bytes.
+    #[must_use]
+    pub const fn to_bytes(&self) -> [u8; 5] {
+        let a = self.angle_cdeg.to_le_bytes();
+        let r = self.range_mm.to_le_bytes();
+        [a[0], a[1], r[0], r[1], self.quality.0]
+    }
+}
+
+/// A chunk of the last scan's samples ([protocol §4.7](../../../docs/protocol.md#47-ranges-r)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RangesChunk<'a> {
+    /// Samples in the whole scan.
+    pub total: u16,
+    /// Index of the first sample in this chunk.
+    pub first: u16,
+    samples: &'a [u8],
+}
+
+impl<'a> RangesChunk<'a> {
+    /// The most samples in one chunk.
+    pub const MAX_SAMPLES: usize = 12;
+
+    /// A chunk over packed samples (5 bytes each).
+    ///
+    /// # Errors
+    /// [`ErrorCode::BadArgument`] when `samples` is not a whole number of samples or holds more
+    /// than [`RangesChunk::MAX_SAMPLES`].
+    pub fn new(total: u16, first: u16, samples: &'a [u8]) -> Result<Self, ErrorReply> {
+        if samples.len() % RangeSample::LEN != 0 || samples.len() > Self::MAX_SAMPLES * RangeSample::LEN {
+            return Err(ErrorReply::bad_argument(4));
+        }
+        Ok(Self { total, first, samples })
+    }
+
+    /// The samples.
+    pub fn samples(&self) -> impl Iterator<Item = RangeSample> + 'a {
+        self.samples.chunks_exact(RangeSample::LEN).map(|c| {
+            let mut bytes = [0u8; 5];
+            bytes.copy_from_slice(c);
+            RangeSample::from_bytes(bytes)
+        })
+    }
+
+    /// The number of samples in this chunk.
+    #[must_use]
+    pub const fn len(&self) -> usize {
+        self.samples.len() / RangeSample::LEN
+    }
+
+    /// Whether the chunk holds no sample (the index was past the end).
+    #[must_use]
+    pub const fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+}
+
+/// A chunk of the last local map ([protocol §4.8](../../../docs/protocol.md#48-grid-g)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct GridChunk<'a> {
+    /// Cell format.
+    pub kind: GridKind,
+    /// Cells per row.
+    pub width: u16,
+    /// Rows.
+    pub height: u16,
+    /// Cell edge, millimetres.
+    pub cell_mm: u16,
+    /// Bytes in the whole packed grid.
+    pub total_bytes: u16,
+    /// Byte offset of this chunk.
+    pub offset: u16,
+    /// The bytes.
+    pub data: &'a [u8],
+}
+
+impl GridChunk<'_> {
+    /// The most data bytes in one chunk.
+    pub const MAX_DATA: usize = 48;
+    const HEADER_LEN: usize = 11;
+}
+
+/// The `e` response: the scan was accepted ([protocol §4.5](../../../docs/protocol.md#45-scan-e)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ScanStarted {
+    /// Measurements the scan will take.
+    pub points: u16,
+    /// The module's estimate of its duration, milliseconds.
+    pub estimate_ms: u32,
+    /// The seed's formula `t = Δφ·(0.06/Δε + 0.0425)` for the same parameters, milliseconds.
+    pub seed_formula_ms: u32,
+}
+
+flags! {
+    /// Powered parts in [`PowerStatus`].
+    PowerFlags {
+        /// Stepper 1's driver is enabled.
+        MOTOR_1 = 0,
+        /// Stepper 2's driver is enabled.
+        MOTOR_2 = 1,
+        /// Drive mode (round-robin polling of the fixed sensors) is on.
+        DRIVE_MODE = 2,
+        /// A scan holds the head sensor powered.
+        SCAN = 3,
+    }
+}
+
+/// The `p` response: what is powered and for how long it has been
+/// ([protocol §4.9](../../../docs/protocol.md#49-power-p)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct PowerStatus {
+    /// The powered sensor input (0 = none).
+    pub sensor: u8,
+    /// Powered parts.
+    pub flags: PowerFlags,
+    /// Accumulated milliseconds with a sensor powered.
+    pub sensor_on_ms: u32,
+    /// Accumulated milliseconds with stepper 1 enabled.
+    pub motor_1_on_ms: u32,
+    /// Accumulated milliseconds with stepper 2 enabled.
+    pub motor_2_on_ms: u32,
+    /// Accumulated milliseconds the MCU was awake (not in idle sleep).
+    pub mcu_awake_ms: u32,
+}
+
+impl PowerStatus {
+    /// Wire length.
+    pub const LEN: usize = 18;
+}
+
+/// A successful response's payload ([protocol §4](../../../docs/protocol.md#4-responses)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Response<'a> {
+    /// `a`: the raw reading.
+    Adc {
+        /// ADC code (10-bit for inputs 1–8, 8-bit for the PCF8591 inputs).
+        raw: u16,
+    },
+    /// `b`: a distance.
+    Distance(Distance),
+    /// `y`: raw readings of inputs 1–32 (`0xFFFF` = no converter for that input).
+    AllAdc([u16; SENSOR_COUNT as usize]),
+    /// `d`: distances of inputs 1–32 in millimetres (0 = none).
+    AllDistances([u16; SENSOR_COUNT as usize]),
+    /// `e`: the scan was accepted.
+    ScanStarted(ScanStarted),
+    /// `m`/`n`: the motor's state after the command.
+    Motor(MotorStatus),
+    /// `s`: status.
+    Status(Status),
+    /// `f`: fault report.
+    Faults(FaultReport),
+    /// `c`: the scan configuration in force.
+    ScanConfig(ScanConfig),
+    /// `r`: samples.
+    Ranges(RangesChunk<'a>),
+    /// `g`: map bytes.
+    Grid(GridChunk<'a>),
+    /// `x`: EEPROM bytes.
+    EepromData(&'a [u8]),
+    /// `u`, `w`, `l`, `z`: done, no payload.
+    Done,
+    /// `p`: power report.
+    Power(PowerStatus),
+    /// `o`: an option's value after the command.
+    OptionValue {
+        /// The key.
+        key: u8,
+        /// Its value.
+        value: u16,
+    },
+}
+
+impl<'a> Response<'a> {
+    /// Parses the payload of a successful response to opcode `op`.
+    ///
+    /// # Errors
+    /// [`ErrorCode::UnknownOpcode`] for an opcode without a response; [`ErrorCode::BadArgument`]
+    /// (detail: byte index) when the payload does not fit the opcode.
+    pub fn parse(op: u8, payload: &'a [u8]) -> Result<Self, ErrorReply> {
+        let mut reader = Reader::new(payload);
+        let response = match op {
+            opcode::ADC => Self::Adc { raw: reader.u16()? },
+            opcode::DISTANCE => Self::Distance(Distance {
+                distance_mm: reader.u16()?,
+                raw: reader.u16()?,
+                quality: Quality(reader.u8()?),
+            }),
+            opcode::ALL_ADC => Self::AllAdc(u16_array(&mut reader)?),
+            opcode::ALL_DISTANCES => Self::AllDistances(u16_array(&mut reader)?),
+            opcode::SCAN => Self::ScanStarted(ScanStarted {
+                points: reader.u16()?,
+                estimate_ms: reader.u32()?,
+                seed_formula_ms: reader.u32()?,
+            }),
+            opcode::MOTOR_1 | opcode::MOTOR_2 => Self::Motor(MotorStatus::parse(&mut reader)?),
+            opcode::STATUS | opcode::READY => Self::Status(Status::parse(&mut reader)?),
+            opcode::FAULTS => Self::Faults(FaultReport::parse(&mut reader)?),
+            opcode::SCAN_CONFIG => Self::ScanConfig(scan_config(&mut reader)?),
+            opcode::RANGES => {
+                let total = reader.u16()?;
+                let first = reader.u16()?;
+                Self::Ranges(RangesChunk::new(total, first, reader.rest())?)
+            }
+            opcode::GRID => {
+                let at = reader.index();
+                let kind = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+                let width = reader.u16()?;
+                let height = reader.u16()?;
+                let cell_mm = reader.u16()?;
+                let total_bytes = reader.u16()?;
+                let offset = reader.u16()?;
+                let data = reader.rest();
+                if data.len() > GridChunk::MAX_DATA {
+                    return Err(ErrorReply::bad_argument(u8::try_from(GridChunk::HEADER_LEN).unwrap_or(0)));
+                }
+                Self::Grid(GridChunk { kind, width, height, cell_mm, total_bytes, offset, data })
+            }
+            opcode::EEPROM_READ => Self::EepromData(reader.rest()),
+            opcode::UNLOCK | opcode::EEPROM_WRITE | opcode::COMMIT_IMAGE | opcode::RESET => Self::Done,
+            opcode::POWER => Self::Power(PowerStatus {
+                sensor: reader.u8()?,
+                flags: PowerFlags(reader.u8()?),
+                sensor_on_ms: reader.u32()?,
+                motor_1_on_ms: reader.u32()?,
+                motor_2_on_ms: reader.u32()?,
+                mcu_awake_ms: reader.u32()?,
+            }),
+            opcode::OPTION => Self::OptionValue { key: reader.u8()?, value: reader.u16()? },
+            other => return Err(ErrorReply::new(ErrorCode::UnknownOpcode, other)),
+        };
+        reader.finish()?;
+        Ok(response)
+    }
+
+    /// Writes the payload; returns the number of bytes written.
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` cannot hold it.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let mut writer = Writer::new(buffer);
+        match *self {
+            Self::Adc { raw } => writer.u16(raw)?,
+            Self::Distance(d) => {
+                writer.u16(d.distance_mm)?;
+                writer.u16(d.raw)?;
+                writer.u8(d.quality.0)?;
+            }
+            Self::AllAdc(values) | Self::AllDistances(values) => {
+                for value in values {
+                    writer.u16(value)?;
+                }
+            }
+            Self::ScanStarted(s) => {
+                writer.u16(s.points)?;
+                writer.u32(s.estimate_ms)?;
+                writer.u32(s.seed_formula_ms)?;
+            }
+            Self::Motor(m) => m.emit(&mut writer)?,
+            Self::Status(s) => s.emit(&mut writer)?,
+            Self::Faults(f) => f.emit(&mut writer)?,
+            Self::ScanConfig(c) => {
+                writer.u16(c.range_cdeg)?;
+                writer.u16(c.step_cdeg)?;
+                writer.i16(c.start_cdeg)?;
+                writer.u16(c.cell_mm)?;
+                writer.u8(c.samples)?;
+                writer.u8(c.mode as u8)?;
+                writer.u8(c.grid as u8)?;
+            }
+            Self::Ranges(chunk) => {
+                writer.u16(chunk.total)?;
+                writer.u16(chunk.first)?;
+                writer.bytes(chunk.samples)?;
+            }
+            Self::Grid(g) => {
+                writer.u8(g.kind as u8)?;
+                writer.u16(g.width)?;
+                writer.u16(g.height)?;
+                writer.u16(g.cell_mm)?;
+                writer.u16(g.total_bytes)?;
+                writer.u16(g.offset)?;
+                writer.bytes(g.data)?;
+            }
+            Self::EepromData(data) => writer.bytes(data)?,
+            Self::Done => {}
+            Self::Power(p) => {
+                writer.u8(p.sensor)?;
+                writer.u8(p.flags.0)?;
+                writer.u32(p.sensor_on_ms)?;
+                writer.u32(p.motor_1_on_ms)?;
+                writer.u32(p.motor_2_on_ms)?;
+                writer.u32(p.mcu_awake_ms)?;
+            }
+            Self::OptionValue { key, value } => {
+                writer.u8(key)?;
+                writer.u16(value)?;
+            }
+        }
+        Ok(writer.len())
+    }
+}
+
+fn u16_array(reader: &mut Reader<'_>) -> Result<[u16; SENSOR_COUNT as usize], ErrorReply> {
+    let mut values = [0u16; SENSOR_COUNT as usize];
+    for value in &mut values {
+        *value = reader.u16()?;
+    }
+    Ok(values)
+}
+
+fn scan_config(reader: &mut Reader<'_>) -> Result<ScanConfig, ErrorReply> {
+    // The response echoes a configuration the module accepted: decode it without re-validating
+    // ranges (a newer module may allow more), only the enumerations.
+    let range_cdeg = reader.u16()?;
+    let step_cdeg = reader.u16()?;
+    let start_cdeg = reader.i16()?;
+    let cell_mm = reader.u16()?;
+    let samples = reader.u8()?;
+    let at = reader.index();
+    let mode = match reader.u8()? {
+        0 => ScanMode::StepAndMeasure,
+        1 => ScanMode::Continuous,
+        _ => return Err(ErrorReply::bad_argument(at)),
+    };
+    let at = reader.index();
+    let grid = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+    Ok(ScanConfig { range_cdeg, step_cdeg, start_cdeg, cell_mm, samples, mode, grid })
+}
