@@ -1,0 +1,69 @@
+//! The hardware the module's logic needs, as small traits.
+//!
+//! The firmware implements them on the AVR's registers (`firmware/src/board.rs`); the host's
+//! simulator implements them on a model of the board; [`crate::testing`] has plain reference
+//! implementations. The logic never touches a register, a pin or a clock directly.
+
+/// A byte-oriented serial link: the UART.
+///
+/// # Contract
+/// - [`SerialLink::read_byte`] MUST NOT block: it returns a byte already received (from an
+///   interrupt-filled ring buffer on the firmware) or `None`.
+/// - [`SerialLink::write_byte`] MAY block until the byte is accepted by the transmitter, but
+///   MUST NOT lose it.
+/// - Bytes MUST come out of `read_byte` in the order they arrived. Bytes lost to a full receive
+///   buffer MUST be counted and reported by [`SerialLink::take_overruns`].
+///
+/// ```
+/// use emr_module::board::SerialLink;
+/// use std::collections::VecDeque;
+///
+/// struct Loop { rx: VecDeque<u8>, tx: Vec<u8> }
+/// impl SerialLink for Loop {
+///     fn read_byte(&mut self) -> Option<u8> { self.rx.pop_front() }
+///     fn write_byte(&mut self, byte: u8) { self.tx.push(byte) }
+///     fn take_overruns(&mut self) -> u16 { 0 }
+/// }
+/// ```
+pub trait SerialLink {
+    /// The next received byte, if any.
+    fn read_byte(&mut self) -> Option<u8>;
+    /// Sends one byte.
+    fn write_byte(&mut self, byte: u8);
+    /// Bytes lost since the last call (the receive buffer was full), resetting the count.
+    fn take_overruns(&mut self) -> u16;
+}
+
+/// Time and the MCU's own services.
+///
+/// # Contract
+/// - [`System::now_ms`] MUST count milliseconds since start-up, monotonically, wrapping at
+///   `u32::MAX`; it MUST NOT fail.
+/// - [`System::restart`] MUST restart the MCU (on the firmware: through the watchdog, so that
+///   the reset cause says so) and MAY return first (the simulation returns and marks the
+///   board as restarting).
+/// - [`System::feed_watchdog`] MUST be cheap; the logic calls it at least every 100 ms.
+pub trait System {
+    /// Milliseconds since start-up.
+    fn now_ms(&mut self) -> u32;
+    /// Restarts the MCU.
+    fn restart(&mut self);
+    /// Resets the watchdog timer.
+    fn feed_watchdog(&mut self);
+}
+
+/// Everything the module's logic drives, bundled so that one value is passed around.
+///
+/// The I²C bus is [`embedded_hal::i2c::I2c`]: the EEPROM and the PCF8591 converters sit on it,
+/// with the module as the bus master.
+pub trait Board: System {
+    /// The serial link to the host.
+    type Link: SerialLink;
+    /// The I²C bus, module as master.
+    type Bus: embedded_hal::i2c::I2c;
+
+    /// The serial link.
+    fn link(&mut self) -> &mut Self::Link;
+    /// The I²C bus.
+    fn bus(&mut self) -> &mut Self::Bus;
+}

@@ -1,0 +1,206 @@
+//! Reference implementations of the board traits, for tests (feature `testing`).
+//!
+//! [`TestBoard`] is a board with no hardware: the link is two byte queues, the clock is set by
+//! the test, and the I²C bus holds an in-memory EEPROM. It is the "zero dependency" board for
+//! unit and property tests; the host's simulator provides the faithful one.
+
+extern crate std;
+
+use std::collections::VecDeque;
+use std::vec::Vec;
+
+use embedded_hal::i2c::{self, ErrorKind, ErrorType, NoAcknowledgeSource, Operation};
+use emr_proto::cobs::{Decoded, Decoder};
+use emr_proto::frame::write_uart_frame;
+use emr_proto::{MAX_FRAME_LEN, RequestFrame};
+
+use crate::board::{Board, SerialLink, System};
+use crate::EEPROM_ADDRESS;
+
+/// A serial link made of two queues.
+#[derive(Debug, Default, Clone)]
+pub struct QueueLink {
+    /// Bytes the module will read.
+    pub rx: VecDeque<u8>,
+    /// Bytes the module wrote.
+    pub tx: Vec<u8>,
+    /// Overruns to report once.
+    pub overruns: u16,
+}
+
+impl SerialLink for QueueLink {
+    fn read_byte(&mut self) -> Option<u8> {
+        self.rx.pop_front()
+    }
+
+    fn write_byte(&mut self, byte: u8) {
+        self.tx.push(byte);
+    }
+
+    fn take_overruns(&mut self) -> u16 {
+        core::mem::take(&mut self.overruns)
+    }
+}
+
+/// An I²C bus with a 32 KiB EEPROM at [`EEPROM_ADDRESS`] (16-bit addressing, wrapping
+/// within the chip; no page or write-cycle model), or nothing when `eeprom` is `None`.
+#[derive(Debug, Clone)]
+pub struct MemoryBus {
+    /// The EEPROM's contents; `None` makes every transfer NACK.
+    pub eeprom: Option<Vec<u8>>,
+    pointer: u16,
+}
+
+impl MemoryBus {
+    /// A bus with an erased (all `0xFF`) EEPROM.
+    #[must_use]
+    pub fn with_eeprom() -> Self {
+        Self { eeprom: Some(std::vec![0xFF; 32 * 1024]), pointer: 0 }
+    }
+
+    /// A bus with nothing on it.
+    #[must_use]
+    pub fn empty() -> Self {
+        Self { eeprom: None, pointer: 0 }
+    }
+}
+
+/// The bus error of [`MemoryBus`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Nack;
+
+impl i2c::Error for Nack {
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address)
+    }
+}
+
+impl ErrorType for MemoryBus {
+    type Error = Nack;
+}
+
+impl i2c::I2c for MemoryBus {
+    fn transaction(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), Nack> {
+        let memory = match (&mut self.eeprom, address) {
+            (Some(memory), EEPROM_ADDRESS) => memory,
+            _ => return Err(Nack),
+        };
+        let size = memory.len();
+        let mut first_write = true;
+        for operation in operations {
+            match operation {
+                Operation::Write(bytes) => {
+                    let mut data = bytes.iter().copied();
+                    if first_write {
+                        let high = data.next().unwrap_or(0);
+                        let low = data.next().unwrap_or(0);
+                        self.pointer = u16::from_be_bytes([high, low]);
+                        first_write = false;
+                    }
+                    for byte in data {
+                        memory[usize::from(self.pointer) % size] = byte;
+                        self.pointer = self.pointer.wrapping_add(1);
+                    }
+                }
+                Operation::Read(buffer) => {
+                    for slot in buffer.iter_mut() {
+                        *slot = memory[usize::from(self.pointer) % size];
+                        self.pointer = self.pointer.wrapping_add(1);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A board with no hardware.
+#[derive(Debug, Clone)]
+pub struct TestBoard {
+    /// The serial link.
+    pub link: QueueLink,
+    /// The I²C bus.
+    pub bus: MemoryBus,
+    /// The clock, in milliseconds; tests advance it.
+    pub now_ms: u32,
+    /// Restarts requested.
+    pub restarts: u32,
+    /// Watchdog feeds seen.
+    pub watchdog_feeds: u32,
+    decoder: Decoder<MAX_FRAME_LEN>,
+}
+
+impl TestBoard {
+    /// A board with an erased EEPROM, at time 0.
+    #[must_use]
+    pub fn new() -> Self {
+        Self {
+            link: QueueLink::default(),
+            bus: MemoryBus::with_eeprom(),
+            now_ms: 0,
+            restarts: 0,
+            watchdog_feeds: 0,
+            decoder: Decoder::new(),
+        }
+    }
+
+    /// Queues the UART bytes of a request frame for the module.
+    ///
+    /// # Panics
+    /// If the request does not fit a frame (never for requests built from the protocol's types).
+    pub fn send_request(&mut self, frame: RequestFrame<'_>) {
+        let mut raw = [0u8; MAX_FRAME_LEN];
+        let len = frame.emit(&mut raw).unwrap_or_else(|_| panic!("request too long"));
+        self.send_raw(&raw[..len]);
+    }
+
+    /// Queues a raw frame (COBS-encoded here), whatever its bytes.
+    pub fn send_raw(&mut self, raw: &[u8]) {
+        let rx = &mut self.link.rx;
+        write_uart_frame(raw, |b| rx.push_back(b));
+    }
+
+    /// Decodes the frames the module sent since the last call.
+    pub fn take_frames(&mut self) -> Vec<Vec<u8>> {
+        let mut frames = Vec::new();
+        for byte in core::mem::take(&mut self.link.tx) {
+            if let Some(Decoded::Frame(frame)) = self.decoder.push(byte) {
+                frames.push(frame.to_vec());
+            }
+        }
+        frames
+    }
+}
+
+impl Default for TestBoard {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl System for TestBoard {
+    fn now_ms(&mut self) -> u32 {
+        self.now_ms
+    }
+
+    fn restart(&mut self) {
+        self.restarts = self.restarts.saturating_add(1);
+    }
+
+    fn feed_watchdog(&mut self) {
+        self.watchdog_feeds = self.watchdog_feeds.saturating_add(1);
+    }
+}
+
+impl Board for TestBoard {
+    type Link = QueueLink;
+    type Bus = MemoryBus;
+
+    fn link(&mut self) -> &mut QueueLink {
+        &mut self.link
+    }
+
+    fn bus(&mut self) -> &mut MemoryBus {
+        &mut self.bus
+    }
+}
