@@ -510,7 +510,8 @@ impl Network {
                 }
             }
         }
-        let mut checked = [Layer::new(1, 1, Activation::Identity, WeightWidth::I8, 0, 0); MAX_LAYERS];
+        let mut checked =
+            [Layer::new(1, 1, Activation::Identity, WeightWidth::I8, 0, 0); MAX_LAYERS];
         let mut offsets = [0_u16; MAX_LAYERS];
         let mut previous = input.width();
         let mut offset: u16 = 0;
@@ -789,9 +790,15 @@ mod tests {
             Network::try_new(InputEncoding::Scalar { shift: 6 }, mm, 0..=1023, &[relu, out]),
             Err(TopologyError::ShiftRange)
         );
-        assert_eq!(Network::try_new(scalar, mm, 0..=1023, &[relu]), Err(TopologyError::OutputMismatch));
+        assert_eq!(
+            Network::try_new(scalar, mm, 0..=1023, &[relu]),
+            Err(TopologyError::OutputMismatch)
+        );
         let wide = Layer::new(1, 33, Activation::Relu, WeightWidth::I8, 0, 0);
-        assert_eq!(Network::try_new(scalar, mm, 0..=1023, &[wide, out]), Err(TopologyError::LayerWidth));
+        assert_eq!(
+            Network::try_new(scalar, mm, 0..=1023, &[wide, out]),
+            Err(TopologyError::LayerWidth)
+        );
         assert!(Network::try_new(scalar, mm, 0..=1023, &[relu, out]).is_ok());
     }
 

@@ -1,0 +1,475 @@
+//! The network image: one trained network with its header and CRC, the bytes of one A/B copy
+//! ([eeprom §4](../../../docs/eeprom.md#4-network-image)).
+//!
+//! [`NetworkImage::new_checked`] checks everything once (length, magic, version, CRC, the
+//! topology through [`emr_mlp::Network::try_new`]); after it no accessor panics.
+
+use core::fmt;
+
+use emr_mlp::{
+    Activation, InputEncoding, Layer, Network, Output, OutputEncoding, SliceWeights, TopologyError,
+    WeightWidth,
+};
+use emr_proto::crc::crc16;
+
+use crate::{read_u16, write_u16};
+
+/// The magic at the start of every network image.
+pub const MAGIC: [u8; 4] = *b"EMRN";
+
+/// The format version this crate reads and writes.
+pub const FORMAT_VERSION: u8 = 1;
+
+/// Bytes before the first layer descriptor.
+pub const HEADER_BYTES: usize = 18;
+
+/// Bytes of one layer descriptor.
+pub const LAYER_BYTES: usize = 7;
+
+/// Bytes of the trailing CRC.
+pub const CRC_BYTES: usize = 2;
+
+/// Byte positions of the header ([eeprom §4.1](../../../docs/eeprom.md#41-header)).
+pub mod field {
+    use core::ops::Range;
+    /// `"EMRN"`.
+    pub const MAGIC: Range<usize> = 0..4;
+    /// [`super::FORMAT_VERSION`].
+    pub const VERSION: usize = 4;
+    /// The sensor model id ([`crate::sensor_model`]).
+    pub const SENSOR_MODEL: usize = 5;
+    /// The ADC kind ([`crate::adc_kind`]).
+    pub const ADC_KIND: usize = 6;
+    /// The net kind ([`super::NetKind`]).
+    pub const NET_KIND: usize = 7;
+    /// The whole image's length in bytes, CRC included (u16 LE).
+    pub const LENGTH: Range<usize> = 8..10;
+    /// The smallest code the network answers (u16 LE).
+    pub const CODE_MIN: Range<usize> = 10..12;
+    /// The largest code the network answers (u16 LE).
+    pub const CODE_MAX: Range<usize> = 12..14;
+    /// Scalar: the input shift; seed: the number of input bits.
+    pub const INPUT_PARAMETER: usize = 14;
+    /// Millimetres per output unit.
+    pub const OUTPUT_UNIT_MM: usize = 15;
+    /// The number of layers.
+    pub const LAYER_COUNT: usize = 16;
+    /// Reserved, 0.
+    pub const RESERVED: usize = 17;
+}
+
+/// Byte positions inside one layer descriptor ([eeprom §4.2](../../../docs/eeprom.md#42-layer-descriptors)).
+pub mod layer_field {
+    /// Inputs per neuron.
+    pub const INPUTS: usize = 0;
+    /// Neurons.
+    pub const OUTPUTS: usize = 1;
+    /// [`emr_mlp::Activation::code`].
+    pub const ACTIVATION: usize = 2;
+    /// [`emr_mlp::Activation::parameter`].
+    pub const ACTIVATION_PARAMETER: usize = 3;
+    /// Bit 0: weights are `i16`; the other bits are reserved (0).
+    pub const FLAGS: usize = 4;
+    /// The bias shift.
+    pub const BIAS_SHIFT: usize = 5;
+    /// The output shift.
+    pub const OUTPUT_SHIFT: usize = 6;
+}
+
+/// The kind of network, which fixes the encodings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum NetKind {
+    /// The seed design: code bits in, distance bits out, step neurons.
+    Seed = 0,
+    /// ADC code in, distance out, piecewise-linear neurons.
+    Scalar = 1,
+}
+
+impl NetKind {
+    /// The kind for its byte.
+    #[must_use]
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Seed),
+            1 => Some(Self::Scalar),
+            _ => None,
+        }
+    }
+}
+
+/// Why an image was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageError {
+    /// The buffer is shorter than the header or than the length field says.
+    Truncated,
+    /// The magic is not `"EMRN"` (an erased EEPROM reads `FF FF FF FF`).
+    BadMagic,
+    /// A format version this crate does not read.
+    UnsupportedVersion(u8),
+    /// The length field disagrees with the topology's size.
+    LengthMismatch,
+    /// The CRC does not match the bytes.
+    BadChecksum,
+    /// A net kind this version does not know, or one that contradicts the encodings.
+    BadNetKind,
+    /// A reserved byte or flag bit is not 0.
+    Reserved,
+    /// The topology is invalid.
+    Topology(TopologyError),
+}
+
+impl fmt::Display for ImageError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Truncated => f.write_str("network image truncated"),
+            Self::BadMagic => f.write_str("not a network image (bad magic)"),
+            Self::UnsupportedVersion(v) => write!(f, "unsupported network image version {v}"),
+            Self::LengthMismatch => f.write_str("network image length disagrees with its layers"),
+            Self::BadChecksum => f.write_str("network image CRC mismatch"),
+            Self::BadNetKind => f.write_str("unknown or inconsistent net kind"),
+            Self::Reserved => f.write_str("a reserved field of the network image is not 0"),
+            Self::Topology(error) => write!(f, "bad topology: {error}"),
+        }
+    }
+}
+
+impl core::error::Error for ImageError {}
+
+impl From<TopologyError> for ImageError {
+    fn from(error: TopologyError) -> Self {
+        Self::Topology(error)
+    }
+}
+
+/// Why an image could not be written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EmitError {
+    /// The output buffer is shorter than [`ImageHeader::buffer_len`].
+    BufferTooSmall,
+    /// The weights' length differs from the network's [`Network::weight_bytes`].
+    WeightsLength,
+    /// The image would not fit a bank copy ([`crate::layout::IMAGE_MAX_BYTES`]).
+    TooLarge,
+}
+
+impl fmt::Display for EmitError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::BufferTooSmall => "output buffer too small for the network image",
+            Self::WeightsLength => "weights length differs from the topology",
+            Self::TooLarge => "network image larger than a bank copy",
+        })
+    }
+}
+
+impl core::error::Error for EmitError {}
+
+/// The representation of an image header: everything but the weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageHeader {
+    /// The sensor model id ([`crate::sensor_model`]).
+    pub sensor_model: u8,
+    /// The ADC kind ([`crate::adc_kind`]).
+    pub adc_kind: u8,
+    /// The net kind.
+    pub net_kind: NetKind,
+    /// The checked topology, encodings and code window.
+    pub network: Network,
+}
+
+impl ImageHeader {
+    /// The bytes of the whole image (header, descriptors, weights, CRC).
+    #[must_use]
+    pub fn buffer_len(&self) -> usize {
+        let layers = self.network.layers().len();
+        HEADER_BYTES
+            .saturating_add(layers.saturating_mul(LAYER_BYTES))
+            .saturating_add(usize::from(self.network.weight_bytes()))
+            .saturating_add(CRC_BYTES)
+    }
+
+    /// Writes the image ([eeprom §4](../../../docs/eeprom.md#4-network-image)) into `out` and
+    /// returns its length.
+    ///
+    /// # Errors
+    /// [`EmitError`] if `weights` does not fit the topology, the image exceeds a bank copy, or
+    /// `out` is too short.
+    pub fn emit(&self, weights: &[u8], out: &mut [u8]) -> Result<usize, EmitError> {
+        if weights.len() != usize::from(self.network.weight_bytes()) {
+            return Err(EmitError::WeightsLength);
+        }
+        let len = self.buffer_len();
+        if len > usize::from(crate::layout::IMAGE_MAX_BYTES) {
+            return Err(EmitError::TooLarge);
+        }
+        let length = u16::try_from(len).map_err(|_| EmitError::TooLarge)?;
+        let out = out.get_mut(..len).ok_or(EmitError::BufferTooSmall)?;
+        let network = &self.network;
+        let (input_parameter, input_ok) = match (network.input(), self.net_kind) {
+            (InputEncoding::Scalar { shift }, NetKind::Scalar) => (shift, true),
+            (InputEncoding::Bits { count }, NetKind::Seed) => (count, true),
+            (InputEncoding::Scalar { shift }, NetKind::Seed) => (shift, false),
+            (InputEncoding::Bits { count }, NetKind::Scalar) => (count, false),
+        };
+        debug_assert!(input_ok, "the net kind must match the input encoding");
+        let unit_mm = match network.output() {
+            OutputEncoding::Scalar { unit_mm } | OutputEncoding::Bits { unit_mm } => unit_mm,
+        };
+        out[field::MAGIC].copy_from_slice(&MAGIC);
+        out[field::VERSION] = FORMAT_VERSION;
+        out[field::SENSOR_MODEL] = self.sensor_model;
+        out[field::ADC_KIND] = self.adc_kind;
+        out[field::NET_KIND] = self.net_kind as u8;
+        write_u16(&mut out[field::LENGTH], length);
+        write_u16(&mut out[field::CODE_MIN], *network.window().start());
+        write_u16(&mut out[field::CODE_MAX], *network.window().end());
+        out[field::INPUT_PARAMETER] = input_parameter;
+        out[field::OUTPUT_UNIT_MM] = unit_mm;
+        out[field::LAYER_COUNT] = u8::try_from(network.layers().len()).unwrap_or(0);
+        out[field::RESERVED] = 0;
+        let mut at = HEADER_BYTES;
+        for layer in network.layers() {
+            let descriptor = &mut out[at..at.saturating_add(LAYER_BYTES)];
+            descriptor[layer_field::INPUTS] = layer.inputs();
+            descriptor[layer_field::OUTPUTS] = layer.outputs();
+            descriptor[layer_field::ACTIVATION] = layer.activation().code();
+            descriptor[layer_field::ACTIVATION_PARAMETER] = layer.activation().parameter();
+            descriptor[layer_field::FLAGS] = u8::from(layer.width() == WeightWidth::I16);
+            descriptor[layer_field::BIAS_SHIFT] = layer.bias_shift();
+            descriptor[layer_field::OUTPUT_SHIFT] = layer.output_shift();
+            at = at.saturating_add(LAYER_BYTES);
+        }
+        let weights_end = at.saturating_add(weights.len());
+        out[at..weights_end].copy_from_slice(weights);
+        let crc = crc16(&out[..weights_end]);
+        write_u16(&mut out[weights_end..len], crc);
+        Ok(len)
+    }
+}
+
+/// A checked view of a network image in a byte buffer (which may be longer than the image).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NetworkImage<T: AsRef<[u8]>> {
+    buffer: T,
+    header: ImageHeader,
+    weights_start: usize,
+    len: usize,
+}
+
+impl<T: AsRef<[u8]>> NetworkImage<T> {
+    /// Checks `buffer` ([eeprom §4](../../../docs/eeprom.md#4-network-image)).
+    ///
+    /// # Errors
+    /// The first [`ImageError`] found, in this order: truncation, magic, version, length,
+    /// CRC, then the fields.
+    pub fn new_checked(buffer: T) -> Result<Self, ImageError> {
+        let bytes = buffer.as_ref();
+        let head = bytes.get(..HEADER_BYTES).ok_or(ImageError::Truncated)?;
+        if head[field::MAGIC] != MAGIC {
+            return Err(ImageError::BadMagic);
+        }
+        if head[field::VERSION] != FORMAT_VERSION {
+            return Err(ImageError::UnsupportedVersion(head[field::VERSION]));
+        }
+        let len = usize::from(read_u16(&head[field::LENGTH]));
+        let layer_count = usize::from(head[field::LAYER_COUNT]);
+        let weights_start = layer_count
+            .checked_mul(LAYER_BYTES)
+            .and_then(|d| d.checked_add(HEADER_BYTES))
+            .ok_or(ImageError::LengthMismatch)?;
+        if len < weights_start.saturating_add(CRC_BYTES) {
+            return Err(ImageError::LengthMismatch);
+        }
+        let image = bytes.get(..len).ok_or(ImageError::Truncated)?;
+        let crc_at = len.saturating_sub(CRC_BYTES);
+        if crc16(&image[..crc_at]) != read_u16(&image[crc_at..]) {
+            return Err(ImageError::BadChecksum);
+        }
+        if head[field::RESERVED] != 0 {
+            return Err(ImageError::Reserved);
+        }
+        let net_kind = NetKind::from_code(head[field::NET_KIND]).ok_or(ImageError::BadNetKind)?;
+        let parameter = head[field::INPUT_PARAMETER];
+        let unit_mm = head[field::OUTPUT_UNIT_MM];
+        let (input, output) = match net_kind {
+            NetKind::Scalar => {
+                (InputEncoding::Scalar { shift: parameter }, OutputEncoding::Scalar { unit_mm })
+            }
+            NetKind::Seed => {
+                (InputEncoding::Bits { count: parameter }, OutputEncoding::Bits { unit_mm })
+            }
+        };
+        let mut layers =
+            [Layer::new(1, 1, Activation::Identity, WeightWidth::I8, 0, 0); emr_mlp::MAX_LAYERS];
+        if layer_count > emr_mlp::MAX_LAYERS {
+            return Err(ImageError::Topology(TopologyError::LayerCount));
+        }
+        for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
+            let at = index.saturating_mul(LAYER_BYTES).saturating_add(HEADER_BYTES);
+            let d = &image[at..at.saturating_add(LAYER_BYTES)];
+            let activation = Activation::try_from_code(
+                d[layer_field::ACTIVATION],
+                d[layer_field::ACTIVATION_PARAMETER],
+            )?;
+            let width = match d[layer_field::FLAGS] {
+                0 => WeightWidth::I8,
+                1 => WeightWidth::I16,
+                _ => return Err(ImageError::Reserved),
+            };
+            *slot = Layer::new(
+                d[layer_field::INPUTS],
+                d[layer_field::OUTPUTS],
+                activation,
+                width,
+                d[layer_field::BIAS_SHIFT],
+                d[layer_field::OUTPUT_SHIFT],
+            );
+        }
+        let window = read_u16(&head[field::CODE_MIN])..=read_u16(&head[field::CODE_MAX]);
+        let network = Network::try_new(input, output, window, &layers[..layer_count])?;
+        if weights_start
+            .saturating_add(usize::from(network.weight_bytes()))
+            .saturating_add(CRC_BYTES)
+            != len
+        {
+            return Err(ImageError::LengthMismatch);
+        }
+        let header = ImageHeader {
+            sensor_model: head[field::SENSOR_MODEL],
+            adc_kind: head[field::ADC_KIND],
+            net_kind,
+            network,
+        };
+        Ok(Self { buffer, header, weights_start, len })
+    }
+
+    /// The header fields and the checked network.
+    #[must_use]
+    pub const fn header(&self) -> &ImageHeader {
+        &self.header
+    }
+
+    /// The network.
+    #[must_use]
+    pub const fn network(&self) -> &Network {
+        &self.header.network
+    }
+
+    /// The image's length in bytes (CRC included).
+    #[must_use]
+    pub const fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Always false: a checked image has at least a header and a CRC.
+    #[must_use]
+    pub const fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The image's bytes (the buffer may go on past them).
+    #[must_use]
+    pub fn as_bytes(&self) -> &[u8] {
+        self.buffer.as_ref().get(..self.len).unwrap_or(&[])
+    }
+
+    /// The weight bytes ([eeprom §4.3](../../../docs/eeprom.md#43-weights)).
+    #[must_use]
+    pub fn weight_bytes(&self) -> &[u8] {
+        let end = self.len.saturating_sub(CRC_BYTES);
+        self.buffer.as_ref().get(self.weights_start..end).unwrap_or(&[])
+    }
+
+    /// The weights as a [`emr_mlp::WeightSource`].
+    #[must_use]
+    pub fn weights(&self) -> SliceWeights<'_> {
+        SliceWeights::new(self.weight_bytes())
+    }
+
+    /// Converts one code with this image's network and weights.
+    #[must_use]
+    pub fn forward(&self, code: u16) -> Output {
+        self.header.network.forward(&self.weights(), code)
+    }
+
+    /// The stored CRC (which [`NetworkImage::new_checked`] verified).
+    #[must_use]
+    pub fn crc(&self) -> u16 {
+        let bytes = self.as_bytes();
+        read_u16(bytes.get(self.len.saturating_sub(CRC_BYTES)..).unwrap_or(&[]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scalar_header() -> ImageHeader {
+        let layers = [
+            Layer::new(1, 2, Activation::Relu, WeightWidth::I8, 4, 3),
+            Layer::new(2, 1, Activation::Identity, WeightWidth::I8, 0, 2),
+        ];
+        let network = Network::try_new(
+            InputEncoding::Scalar { shift: 5 },
+            OutputEncoding::Scalar { unit_mm: 1 },
+            90..=517,
+            &layers,
+        )
+        .unwrap();
+        ImageHeader {
+            sensor_model: crate::sensor_model::GP2Y0A02YK0F,
+            adc_kind: crate::adc_kind::AVR_10BIT_5V,
+            net_kind: NetKind::Scalar,
+            network,
+        }
+    }
+
+    const WEIGHTS: [u8; 10] = [0x01, 0x00, 0x02, 0xFF, 0xFF, 0xFE, 0x10, 0x00, 0x03, 0x04];
+
+    /// The image of [`scalar_header`] with [`WEIGHTS`], without its CRC.
+    const IMAGE: [u8; 42] = [
+        b'E', b'M', b'R', b'N', 1, 4, 0, 1, 44, 0, 90, 0, 0x05, 0x02, 5, 1, 2, 0, //
+        1, 2, 1, 0, 0, 4, 3, //
+        2, 1, 0, 0, 0, 0, 2, //
+        0x01, 0x00, 0x02, 0xFF, 0xFF, 0xFE, 0x10, 0x00, 0x03, 0x04,
+    ];
+
+    #[test]
+    fn image_should_construct() {
+        let header = scalar_header();
+        assert_eq!(header.buffer_len(), 44);
+        let mut out = [0_u8; 64];
+        assert_eq!(header.emit(&WEIGHTS, &mut out), Ok(44));
+        assert_eq!(&out[..42], &IMAGE);
+        assert_eq!(&out[42..44], &crc16(&IMAGE).to_le_bytes());
+    }
+
+    #[test]
+    fn image_should_deconstruct() {
+        let mut bytes = [0xAA_u8; 64];
+        bytes[..42].copy_from_slice(&IMAGE);
+        bytes[42..44].copy_from_slice(&crc16(&IMAGE).to_le_bytes());
+        let image = NetworkImage::new_checked(&bytes[..]).unwrap();
+        assert_eq!(image.header(), &scalar_header());
+        assert_eq!(image.weight_bytes(), &WEIGHTS);
+        assert_eq!(image.len(), 44);
+        assert_eq!(image.forward(10), Output::OutOfRange);
+    }
+
+    #[test]
+    fn image_should_refuse_a_flipped_bit() {
+        let header = scalar_header();
+        let weights = [0_u8; 10];
+        let mut out = [0_u8; 44];
+        header.emit(&weights, &mut out).unwrap();
+        out[30] ^= 0x10;
+        assert_eq!(NetworkImage::new_checked(&out[..]), Err(ImageError::BadChecksum));
+    }
+
+    #[test]
+    fn image_should_refuse_erased_memory() {
+        assert_eq!(NetworkImage::new_checked(&[0xFF_u8; 64][..]), Err(ImageError::BadMagic));
+        assert_eq!(NetworkImage::new_checked(&[0_u8; 3][..]), Err(ImageError::Truncated));
+    }
+}
