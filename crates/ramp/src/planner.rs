@@ -1,0 +1,550 @@
+//! The per-step planner: a walk up and down the support-point table.
+//!
+//! # Contract
+//!
+//! [`Planner::next_interval`] returns, before each step, the timer interval to wait and the
+//! direction to step in, and `None` once the planner stands at its target. Between calls
+//! the target ([`Planner::move_to`], [`Planner::move_by`], [`Planner::stop`]) and the speed
+//! limit ([`Planner::try_set_speed`]) may change at any time. Guarantees, for every sequence
+//! of calls:
+//!
+//! - **Exact**: the signed sum of the steps equals the distance from the start position to the
+//!   last target; the planner stops only at its target.
+//! - **Bounded rate**: every interval lies between the cruise interval `c_0` and the
+//!   start-stop interval `c_s`, and is at least the interval of the speed limit in force when
+//!   the planner accelerated to it.
+//! - **Clean start, stop and reversal**: the first step from standstill, the last step before
+//!   standstill, and both steps around a change of direction use exactly `c_s`; the direction
+//!   only changes at the start-stop rate.
+//! - **Mirrored ramps**: deceleration walks the same table as acceleration, backwards, so a
+//!   move from standstill to standstill is a valley: intervals never increase while the
+//!   planner speeds up and never decrease while it slows down.
+//!
+//! # State
+//!
+//! The planner's speed is a *ramp index* `j` (the number of acceleration steps it would take
+//! to reach it from `n_s`), `0 ..= J`. Accelerating emits `c(j)` and moves to `j + 1`;
+//! decelerating moves to `j − 1` and emits `c(j − 1)`; cruising emits `c(j)`. It decelerates
+//! when the steps left to the target are at most `j` (or `j` is above the speed limit), and
+//! accelerates only when at least `j + 2` steps are left, so that it can always come down to
+//! `j = 0` exactly on the target. Targets behind it, or too close to stop at, make it slow down
+//! to `j = 0`, pass, reverse and come back.
+//!
+//! # Per-step cost
+//!
+//! Only 8-, 16- and 32-bit additions, subtractions and comparisons, one table segment at a
+//! time: no multiplication, division, 64-bit value or float. `c(j)` within a segment of length
+//! `L` and interval drop `D = q·L + r` advances by `q` per step plus one more tick whenever the
+//! Bresenham accumulator (adding `r`, modulo `L`) wraps; walking backwards undoes exactly that,
+//! so up and down are bit-for-bit mirror images.
+
+use crate::table::{build, interval_ticks_ceil};
+use crate::{Params, PlanError};
+
+/// Which way a step turns the motor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    /// Towards increasing positions.
+    Forward,
+    /// Towards decreasing positions.
+    Backward,
+}
+
+/// One step: wait `interval_ticks`, then step in `direction`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Step {
+    /// The time from the previous step (or from the start) to this one.
+    ///
+    /// # Units
+    ///
+    /// Timer ticks ([`Params::timer_hz`]).
+    pub interval_ticks: u16,
+    /// The direction of this step.
+    pub direction: Direction,
+}
+
+/// One support point of the acceleration table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SupportPoint {
+    /// The ramp index: acceleration steps from the start-stop rate.
+    pub step: u16,
+    /// The interval at that ramp index, in timer ticks.
+    pub interval_ticks: u16,
+}
+
+/// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
+///
+/// `size_of::<Planner>()` is 116 bytes with the default 11 points (`8·POINTS + 28`), so two
+/// fit easily in the ATmega328P's 2 KB of SRAM. More points follow the curve more closely.
+///
+/// # Units
+///
+/// Positions in steps (`i32`, wrapping: a target must lie within `i32::MAX` steps of the
+/// position), intervals in timer ticks (`u16`), rates in steps per second.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Planner<const POINTS: usize = 11> {
+    /// `k_i`: ramp index of support point `i`, strictly increasing from 0.
+    steps: [u16; POINTS],
+    /// `c_i`: interval at `k_i`, non-increasing from `c_s` to `c_0`.
+    intervals: [u16; POINTS],
+    /// `(c_i − c_{i+1}) / (k_{i+1} − k_i)` of the segment starting at point `i`.
+    quotients: [u16; POINTS],
+    /// `(c_i − c_{i+1}) mod (k_{i+1} − k_i)`.
+    remainders: [u16; POINTS],
+    timer_hz: u32,
+    position: i32,
+    target: i32,
+    /// The ramp index `j`.
+    level: u16,
+    /// The highest ramp index allowed by the speed limit.
+    level_cap: u16,
+    /// Bresenham accumulator of the current segment, `0 .. length`.
+    error: u16,
+    /// `c(j)`.
+    interval: u16,
+    /// The interval of the last step returned, 0 when stopped.
+    last_interval: u16,
+    /// Index of the last support point (`count − 1`).
+    last_point: u8,
+    /// The segment holding `j`: `k_segment <= j < k_{segment+1}`, or the last point at `j = J`.
+    segment: u8,
+    direction: Direction,
+}
+
+/// Reads a table entry; the planner's invariants keep `index` in range, and out of range
+/// reads 0 rather than panicking.
+fn entry<const POINTS: usize>(values: &[u16; POINTS], index: usize) -> u16 {
+    values.get(index).copied().unwrap_or(0)
+}
+
+impl<const POINTS: usize> Planner<POINTS> {
+    /// Plans the acceleration table for `params`; the planner stands still at position 0.
+    ///
+    /// # Errors
+    ///
+    /// - [`PlanError::TooFewSupportPoints`] / [`PlanError::TooManySupportPoints`] unless
+    ///   `2 <= POINTS <= 255`.
+    /// - [`PlanError::ZeroTimerFrequency`], [`PlanError::ZeroRate`],
+    ///   [`PlanError::ZeroAcceleration`], [`PlanError::ZeroTimeConstant`] for a zero parameter.
+    /// - [`PlanError::StartRateAboveTarget`] if `n_s > n_0`.
+    /// - [`PlanError::RateTooHigh`] if `n_0 > MAX_RATE_STEPS_PER_S`.
+    /// - [`PlanError::IntervalTooLong`] if `ceil(timer_hz / n_s) > u16::MAX` (at 250 kHz:
+    ///   `n_s < 4`); [`PlanError::IntervalTooShort`] if `n_0 > timer_hz`.
+    /// - [`PlanError::RampTooLong`] if the acceleration phase exceeds `u16::MAX` steps.
+    ///
+    /// # Cost
+    ///
+    /// About `2·POINTS` evaluations of the profile, each a few `u64` multiplications and
+    /// divisions (see the crate docs for measured numbers). Not for an interrupt handler.
+    pub fn try_new(params: Params) -> Result<Self, PlanError> {
+        let table = build::<POINTS>(&params)?;
+        let last_point = table.count.saturating_sub(1);
+        let mut quotients = [0; POINTS];
+        let mut remainders = [0; POINTS];
+        for index in 0..last_point {
+            let next = index.wrapping_add(1);
+            let drop = entry(&table.intervals, index).saturating_sub(entry(&table.intervals, next));
+            let length = entry(&table.steps, next).saturating_sub(entry(&table.steps, index));
+            // The table's steps are strictly increasing, so `length >= 1`.
+            quotients[index] = drop.checked_div(length).unwrap_or(0);
+            remainders[index] = drop.checked_rem(length).unwrap_or(0);
+        }
+        let top = entry(&table.steps, last_point);
+        let start_interval = entry(&table.intervals, 0);
+        Ok(Self {
+            steps: table.steps,
+            intervals: table.intervals,
+            quotients,
+            remainders,
+            timer_hz: params.timer_hz,
+            position: 0,
+            target: 0,
+            level: 0,
+            level_cap: top,
+            error: 0,
+            interval: start_interval,
+            last_interval: 0,
+            last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
+            segment: 0,
+            direction: Direction::Forward,
+        })
+    }
+
+    /// The interval before the next step and its direction, or `None` at standstill on the
+    /// target. Call it once per step, e.g. from the timer's compare interrupt.
+    ///
+    /// # Units
+    ///
+    /// Timer ticks.
+    ///
+    /// # Cost
+    ///
+    /// Constant: 8/16/32-bit additions and comparisons only (see the crate docs for the
+    /// measured AVR cycles).
+    pub fn next_interval(&mut self) -> Option<Step> {
+        if self.level == 0 {
+            // At the start-stop rate the planner may start, stop or reverse.
+            let distance = self.target.wrapping_sub(self.position);
+            if distance == 0 {
+                self.last_interval = 0;
+                return None;
+            }
+            self.direction = if distance > 0 { Direction::Forward } else { Direction::Backward };
+        }
+        let remaining = match self.direction {
+            Direction::Forward => self.target.wrapping_sub(self.position),
+            Direction::Backward => self.position.wrapping_sub(self.target),
+        };
+        let level = i32::from(self.level);
+        let interval = if self.level != 0 && (remaining <= level || self.level > self.level_cap) {
+            self.step_down();
+            self.interval
+        } else {
+            let interval = self.interval;
+            // Here `remaining > level >= 0`, so the difference cannot overflow.
+            if self.level < self.level_cap && remaining.wrapping_sub(level) >= 2 {
+                self.step_up();
+            }
+            interval
+        };
+        self.position = match self.direction {
+            Direction::Forward => self.position.wrapping_add(1),
+            Direction::Backward => self.position.wrapping_sub(1),
+        };
+        self.last_interval = interval;
+        Some(Step { interval_ticks: interval, direction: self.direction })
+    }
+
+    /// `j → j + 1`; the caller guarantees `j < J`.
+    fn step_up(&mut self) {
+        let segment = usize::from(self.segment);
+        let next = segment.wrapping_add(1);
+        let end = entry(&self.steps, next);
+        let length = end.wrapping_sub(entry(&self.steps, segment));
+        let remainder = entry(&self.remainders, segment);
+        self.interval = self.interval.wrapping_sub(entry(&self.quotients, segment));
+        // error + remainder >= length, written without overflowing u16.
+        let headroom = length.wrapping_sub(remainder);
+        if self.error >= headroom {
+            self.error = self.error.wrapping_sub(headroom);
+            self.interval = self.interval.wrapping_sub(1);
+        } else {
+            self.error = self.error.wrapping_add(remainder);
+        }
+        self.level = self.level.wrapping_add(1);
+        if self.level == end {
+            self.segment = self.segment.wrapping_add(1);
+            self.error = 0;
+            self.interval = entry(&self.intervals, next);
+        }
+    }
+
+    /// `j → j − 1`; the caller guarantees `j > 0`.
+    fn step_down(&mut self) {
+        let mut segment = usize::from(self.segment);
+        if self.level == entry(&self.steps, segment) {
+            // On a support point: continue at the end of the previous segment, where the
+            // accumulator is 0 and the interval is this point's.
+            segment = segment.wrapping_sub(1);
+            self.segment = self.segment.wrapping_sub(1);
+            self.error = 0;
+        }
+        let length =
+            entry(&self.steps, segment.wrapping_add(1)).wrapping_sub(entry(&self.steps, segment));
+        let remainder = entry(&self.remainders, segment);
+        self.interval = self.interval.wrapping_add(entry(&self.quotients, segment));
+        if self.error < remainder {
+            self.error = self.error.wrapping_add(length.wrapping_sub(remainder));
+            self.interval = self.interval.wrapping_add(1);
+        } else {
+            self.error = self.error.wrapping_sub(remainder);
+        }
+        self.level = self.level.wrapping_sub(1);
+    }
+
+    /// `c(j)` for any ramp index, and the accumulator the walk would have there.
+    ///
+    /// # Rounding
+    ///
+    /// `c(j) = c_i − floor((c_i − c_{i+1})·(j − k_i) / (k_{i+1} − k_i))`, what the walk yields.
+    fn seek(&mut self, level: u16) {
+        let last = usize::from(self.last_point);
+        let level = level.min(entry(&self.steps, last));
+        let segment =
+            (0..=last).rev().find(|&index| entry(&self.steps, index) <= level).unwrap_or(0);
+        self.level = level;
+        self.segment = u8::try_from(segment).unwrap_or(0);
+        self.error = 0;
+        self.interval = entry(&self.intervals, segment);
+        if segment == last {
+            return;
+        }
+        let start = entry(&self.steps, segment);
+        let length = u32::from(entry(&self.steps, segment.wrapping_add(1)).wrapping_sub(start));
+        let offset = u32::from(level.wrapping_sub(start));
+        let progress = u32::from(entry(&self.remainders, segment)).wrapping_mul(offset);
+        // offset < length <= u16::MAX, so progress < 2^32 and every result fits in u16.
+        self.error = u16::try_from(progress.checked_rem(length).unwrap_or(0)).unwrap_or(0);
+        let whole = u32::from(entry(&self.quotients, segment))
+            .wrapping_mul(offset)
+            .wrapping_add(progress.checked_div(length).unwrap_or(0));
+        self.interval = self.interval.wrapping_sub(u16::try_from(whole).unwrap_or(0));
+    }
+
+    /// The highest ramp index whose interval is at least `min_interval` (0 if none is).
+    fn level_for_interval(&self, min_interval: u16) -> u16 {
+        let last = usize::from(self.last_point);
+        if entry(&self.intervals, last) >= min_interval {
+            return entry(&self.steps, last);
+        }
+        for index in (0..last).rev() {
+            let start = entry(&self.intervals, index);
+            if start < min_interval {
+                continue;
+            }
+            // c_i >= min > c_{i+1}: the largest offset o with floor(drop·o / L) <= c_i − min.
+            let next = index.wrapping_add(1);
+            let drop = u32::from(start.wrapping_sub(entry(&self.intervals, next)));
+            let length = entry(&self.steps, next).wrapping_sub(entry(&self.steps, index));
+            let margin = u32::from(start.wrapping_sub(min_interval));
+            // (margin + 1)·length <= 2^32 − 2^17 + 1: no overflow.
+            let bound = margin.wrapping_add(1).wrapping_mul(u32::from(length)).wrapping_sub(1);
+            let offset =
+                bound.checked_div(drop).unwrap_or(0).min(u32::from(length).saturating_sub(1));
+            let offset = u16::try_from(offset).unwrap_or(0);
+            return entry(&self.steps, index).wrapping_add(offset);
+        }
+        0
+    }
+
+    /// The interval of `rate_steps_per_s`, checked against the ramp's `c_0 ..= c_s`.
+    fn interval_for_rate(&self, rate_steps_per_s: u32) -> Result<u16, PlanError> {
+        if rate_steps_per_s == 0 {
+            return Err(PlanError::ZeroRate);
+        }
+        let interval = interval_ticks_ceil(self.timer_hz, u64::from(rate_steps_per_s) << 8)
+            .ok_or(PlanError::RateOutOfRange)?;
+        let start = u64::from(self.start_stop_interval_ticks());
+        let cruise = u64::from(self.cruise_interval_ticks());
+        if interval > start || interval < cruise {
+            return Err(PlanError::RateOutOfRange);
+        }
+        u16::try_from(interval).map_err(|_| PlanError::RateOutOfRange)
+    }
+
+    /// Sets the speed limit: the planner accelerates no further than the highest ramp index
+    /// whose interval is at least `ceil(timer_hz / rate)`, and decelerates along the ramp if it
+    /// is faster. The shape of the ramp below the limit is unchanged.
+    ///
+    /// # Units
+    ///
+    /// Steps per second.
+    ///
+    /// # Rounding
+    ///
+    /// The interval rounds up and the ramp index down: the rate never exceeds `rate`.
+    ///
+    /// # Errors
+    ///
+    /// [`PlanError::ZeroRate`] for 0; [`PlanError::RateOutOfRange`] if the interval of `rate`
+    /// lies outside `c_0 ..= c_s` (the rate outside about `n_s ..= n_0`). The limit is then
+    /// unchanged.
+    ///
+    /// # Cost
+    ///
+    /// One `u64` division and a scan of the table; not for every step.
+    pub fn try_set_speed(&mut self, rate_steps_per_s: u32) -> Result<(), PlanError> {
+        let interval = self.interval_for_rate(rate_steps_per_s)?;
+        self.level_cap = self.level_for_interval(interval);
+        Ok(())
+    }
+
+    /// Declares that the motor already runs at `rate_steps_per_s` in `direction` (handing over
+    /// a running motor): the next steps continue from the ramp index of that rate. Set the
+    /// target first; a target that is too close is passed and approached from the other side.
+    ///
+    /// # Units
+    ///
+    /// Steps per second.
+    ///
+    /// # Rounding
+    ///
+    /// As [`try_set_speed`](Self::try_set_speed): the index of the highest table rate not
+    /// above `rate`.
+    ///
+    /// # Errors
+    ///
+    /// As [`try_set_speed`](Self::try_set_speed); the planner is then unchanged.
+    pub fn try_set_running_speed(
+        &mut self,
+        rate_steps_per_s: u32,
+        direction: Direction,
+    ) -> Result<(), PlanError> {
+        let interval = self.interval_for_rate(rate_steps_per_s)?;
+        self.seek(self.level_for_interval(interval));
+        self.direction = direction;
+        self.last_interval = if self.level == 0 { 0 } else { self.interval };
+        Ok(())
+    }
+
+    /// Sets an absolute target; the planner decelerates, reverses or accelerates as needed.
+    ///
+    /// # Units
+    ///
+    /// Steps; within `i32::MAX` of the current position.
+    pub fn move_to(&mut self, target_steps: i32) {
+        self.target = target_steps;
+    }
+
+    /// Moves the target by `distance_steps` (relative to the current target, so successive
+    /// relative moves add up exactly).
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    ///
+    /// # Rounding
+    ///
+    /// Wrapping, like the position.
+    pub fn move_by(&mut self, distance_steps: i32) {
+        self.target = self.target.wrapping_add(distance_steps);
+    }
+
+    /// Stops as soon as the ramp allows: the target becomes the position where deceleration
+    /// from the current speed ends.
+    pub fn stop(&mut self) {
+        let braking = i32::from(self.level);
+        self.target = match self.direction {
+            Direction::Forward => self.position.wrapping_add(braking),
+            Direction::Backward => self.position.wrapping_sub(braking),
+        };
+    }
+
+    /// Renames the current position to `position_steps` (e.g. after homing); the target moves
+    /// by the same amount, so the motion itself is unchanged.
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    pub fn set_position(&mut self, position_steps: i32) {
+        let shift = position_steps.wrapping_sub(self.position);
+        self.position = position_steps;
+        self.target = self.target.wrapping_add(shift);
+    }
+
+    /// The position after the steps returned so far.
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    #[must_use]
+    pub fn position_steps(&self) -> i32 {
+        self.position
+    }
+
+    /// The target position.
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    #[must_use]
+    pub fn target_steps(&self) -> i32 {
+        self.target
+    }
+
+    /// `true` at standstill on the target: the next [`next_interval`](Self::next_interval)
+    /// returns `None`.
+    #[must_use]
+    pub fn is_idle(&self) -> bool {
+        self.level == 0 && self.position == self.target
+    }
+
+    /// The interval of the last step returned, `None` before the first step and once stopped.
+    ///
+    /// # Units
+    ///
+    /// Timer ticks.
+    #[must_use]
+    pub fn current_interval_ticks(&self) -> Option<u16> {
+        if self.last_interval == 0 { None } else { Some(self.last_interval) }
+    }
+
+    /// The direction of the last step (or of the next one when it is decided).
+    #[must_use]
+    pub fn direction(&self) -> Direction {
+        self.direction
+    }
+
+    /// The ramp index `j`: acceleration steps from the start-stop rate to the current speed.
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    #[must_use]
+    pub fn ramp_index(&self) -> u16 {
+        self.level
+    }
+
+    /// `J`, the steps of a full acceleration phase from `n_s` to `n_0` (0 if they are equal).
+    ///
+    /// # Units
+    ///
+    /// Steps.
+    #[must_use]
+    pub fn ramp_steps(&self) -> u16 {
+        entry(&self.steps, usize::from(self.last_point))
+    }
+
+    /// `c_s = ceil(timer_hz / n_s)`, the interval at the start-stop rate.
+    ///
+    /// # Units
+    ///
+    /// Timer ticks.
+    #[must_use]
+    pub fn start_stop_interval_ticks(&self) -> u16 {
+        entry(&self.intervals, 0)
+    }
+
+    /// `c_0 = ceil(timer_hz / n_0)`, the interval at the target rate (equal to
+    /// [`start_stop_interval_ticks`](Self::start_stop_interval_ticks) for a flat ramp).
+    ///
+    /// # Units
+    ///
+    /// Timer ticks.
+    #[must_use]
+    pub fn cruise_interval_ticks(&self) -> u16 {
+        entry(&self.intervals, usize::from(self.last_point))
+    }
+
+    /// The timer frequency the intervals count.
+    ///
+    /// # Units
+    ///
+    /// Hz.
+    #[must_use]
+    pub fn timer_hz(&self) -> u32 {
+        self.timer_hz
+    }
+
+    /// The support points in use, from `(0, c_s)` to `(J, c_0)`.
+    pub fn support_points(&self) -> impl Iterator<Item = SupportPoint> + '_ {
+        let count = usize::from(self.last_point).saturating_add(1);
+        self.steps
+            .iter()
+            .zip(self.intervals.iter())
+            .take(count)
+            .map(|(&step, &interval_ticks)| SupportPoint { step, interval_ticks })
+    }
+
+    /// `c(j)` for a ramp index, as the walk computes it (`j` is clamped to `J`).
+    ///
+    /// # Units
+    ///
+    /// Ramp steps in, timer ticks out.
+    #[must_use]
+    pub fn interval_at(&self, ramp_index: u16) -> u16 {
+        let mut probe = *self;
+        probe.seek(ramp_index);
+        probe.interval
+    }
+}
