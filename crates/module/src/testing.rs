@@ -4,6 +4,8 @@
 //! the test, and the I²C bus holds an in-memory EEPROM. It is the "zero dependency" board for
 //! unit and property tests; the host's simulator provides the faithful one.
 
+#![allow(clippy::panic)] // Reason: test support; a panic is a failed test.
+
 extern crate std;
 
 use std::collections::VecDeque;

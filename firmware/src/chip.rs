@@ -1,0 +1,218 @@
+//! The registers that differ between the supported MCUs, behind one set of functions.
+//!
+//! | | ATmega328P | ATmega16 / ATmega32 |
+//! |---|---|---|
+//! | USART | `UDR0`, `UCSR0A/B/C`, `UBRR0` | `UDR`, `UCSRA/B/C` (C shares its address with `UBRRH`: write with `URSEL`) |
+//! | tick timer | Timer0 `TCCR0A/B`, `OCR0A`, `TIMSK0`, vector `TIMER0_COMPA` | Timer0 `TCCR0`, `OCR0`, `TIMSK`, vector `TIMER0_COMP` |
+//! | watchdog | `WDTCSR` (timed sequence with `WDCE`) | `WDTCR` (timed sequence with `WDTOE` to disable) |
+//! | reset cause | `MCUSR` | `MCUCSR` |
+//!
+//! The bit positions used here (RXC, UDRE, DOR, U2X, RXCIE, RXEN, TXEN, UCSZ, WDE, WDCE/WDTOE,
+//! PORF … WDRF) are the same on all three.
+//!
+//! Every register write goes through `unsafe { w.bits(..) }`: the PAC marks whole-register writes
+//! unsafe because a reserved bit could be set; the values here are the datasheets'.
+#![allow(unsafe_code)] // Reason: the only place that writes MCU registers.
+
+use emr_proto::Mcu;
+
+#[cfg(feature = "atmega16")]
+pub use avr_device::atmega16 as pac;
+#[cfg(feature = "atmega32")]
+pub use avr_device::atmega32a as pac;
+#[cfg(feature = "atmega328p")]
+pub use avr_device::atmega328p as pac;
+
+#[cfg(not(any(feature = "atmega328p", feature = "atmega16", feature = "atmega32")))]
+compile_error!("select one MCU feature: atmega328p (default), atmega16 or atmega32");
+#[cfg(any(
+    all(feature = "atmega328p", feature = "atmega16"),
+    all(feature = "atmega328p", feature = "atmega32"),
+    all(feature = "atmega16", feature = "atmega32")
+))]
+compile_error!("select exactly one MCU feature: atmega328p, atmega16 or atmega32 (use --no-default-features)");
+
+/// The MCU reported in the status.
+#[cfg(feature = "atmega328p")]
+pub const MCU: Mcu = Mcu::Atmega328p;
+/// The MCU reported in the status.
+#[cfg(feature = "atmega16")]
+pub const MCU: Mcu = Mcu::Atmega16;
+/// The MCU reported in the status.
+#[cfg(feature = "atmega32")]
+pub const MCU: Mcu = Mcu::Atmega32;
+
+/// The CPU clock.
+pub const CPU_HZ: u32 = 16_000_000;
+
+fn peripherals() -> pac::Peripherals {
+    // SAFETY: the peripherals are zero-sized handles; each function below touches only its own
+    // registers, and the ones shared with an interrupt are only written before interrupts are
+    // enabled or inside a critical section by their single owner.
+    unsafe { pac::Peripherals::steal() }
+}
+
+// Bit positions shared by all three MCUs.
+const RXC: u8 = 1 << 7;
+const UDRE: u8 = 1 << 5;
+const FE: u8 = 1 << 4;
+const DOR: u8 = 1 << 3;
+const U2X: u8 = 1 << 1;
+const RXCIE: u8 = 1 << 7;
+const RXEN: u8 = 1 << 4;
+const TXEN: u8 = 1 << 3;
+const UCSZ_8BIT: u8 = 0b11 << 1;
+
+/// UART settings, derived from the baud rate (protocol §1): U2X on, UBRR = f/(8·baud) − 1
+/// rounded to nearest.
+///
+/// | baud | UBRR | actual | error |
+/// |---|---|---|---|
+/// | 115200 | 16 | 117647 | +2.1 % |
+pub const BAUD: u32 = 115_200;
+const UBRR: u16 = {
+    let ubrr = (CPU_HZ + 4 * BAUD) / (8 * BAUD) - 1;
+    assert!(ubrr < 4096);
+    ubrr as u16
+};
+const _: () = {
+    let actual = CPU_HZ / (8 * (UBRR as u32 + 1));
+    let error_permille = if actual > BAUD { (actual - BAUD) * 1000 / BAUD } else { (BAUD - actual) * 1000 / BAUD };
+    assert!(error_permille <= 25, "UART baud error above 2.5 %");
+};
+
+/// Sets the UART to 8N1 at [`BAUD`] with the receive interrupt on.
+pub fn uart_init() {
+    let dp = peripherals();
+    let [high, low] = UBRR.to_be_bytes();
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        dp.USART0.ubrr0.write(|w| w.bits(UBRR));
+        dp.USART0.ucsr0a.write(|w| w.bits(U2X));
+        dp.USART0.ucsr0c.write(|w| w.bits(UCSZ_8BIT));
+        dp.USART0.ucsr0b.write(|w| w.bits(RXCIE | RXEN | TXEN));
+        let _ = (high, low);
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        const URSEL: u8 = 1 << 7;
+        dp.USART.ubrrh().write(|w| w.bits(high & 0x0F));
+        dp.USART.ubrrl.write(|w| w.bits(low));
+        dp.USART.ucsra.write(|w| w.bits(U2X));
+        dp.USART.ucsrc().write(|w| w.bits(URSEL | UCSZ_8BIT));
+        dp.USART.ucsrb.write(|w| w.bits(RXCIE | RXEN | TXEN));
+    }
+}
+
+/// Waits until the transmit buffer is free, then sends `byte`.
+pub fn uart_write(byte: u8) {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    {
+        while dp.USART0.ucsr0a.read().bits() & UDRE == 0 {}
+        dp.USART0.udr0.write(|w| w.bits(byte));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    {
+        while dp.USART.ucsra.read().bits() & UDRE == 0 {}
+        dp.USART.udr.write(|w| w.bits(byte));
+    }
+}
+
+/// In the receive interrupt: the received byte, and whether a byte was lost before it (data
+/// overrun) or it arrived damaged (framing error).
+pub fn uart_take_received() -> Option<(u8, bool)> {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    let (status, data) = {
+        let status = dp.USART0.ucsr0a.read().bits();
+        (status, dp.USART0.udr0.read().bits())
+    };
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    let (status, data) = {
+        let status = dp.USART.ucsra.read().bits();
+        (status, dp.USART.udr.read().bits())
+    };
+    // The status must be read before the data register; RXC tells whether the data was valid.
+    if status & RXC == 0 && status & DOR == 0 {
+        return None;
+    }
+    Some((data, status & (DOR | FE) != 0))
+}
+
+/// Timer0 in CTC mode at 1 kHz: 16 MHz / 64 / 250.
+///
+/// | prescaler | compare | tick |
+/// |---|---|---|
+/// | 64 | 249 | 1 ms |
+pub const TICK_PRESCALER: u32 = 64;
+const TICK_COMPARE: u8 = {
+    let compare = CPU_HZ / TICK_PRESCALER / 1000 - 1;
+    assert!(compare <= 255);
+    compare as u8
+};
+
+/// Starts the 1 ms tick interrupt.
+pub fn tick_timer_init() {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        dp.TC0.tccr0a.write(|w| w.bits(1 << 1)); // WGM01: CTC
+        dp.TC0.ocr0a.write(|w| w.bits(TICK_COMPARE));
+        dp.TC0.tccr0b.write(|w| w.bits(0b011)); // CS0 = clk/64
+        dp.TC0.timsk0.write(|w| w.bits(1 << 1)); // OCIE0A
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        dp.TC0.ocr0.write(|w| w.bits(TICK_COMPARE));
+        dp.TC0.tccr0.write(|w| w.bits((1 << 3) | 0b011)); // WGM01: CTC, CS0 = clk/64
+        dp.TC0.timsk.modify(|r, w| w.bits(r.bits() | (1 << 1))); // OCIE0
+    }
+}
+
+/// The reset flags (PORF, EXTRF, BORF, WDRF in bits 0–3, as `emr_proto::ResetCause`), cleared.
+///
+/// Must run first thing: after a watchdog reset the watchdog stays on until WDRF is cleared.
+pub fn take_reset_cause() -> u8 {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    let flags = {
+        let flags = dp.CPU.mcusr.read().bits();
+        unsafe { dp.CPU.mcusr.write(|w| w.bits(0)) };
+        flags
+    };
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    let flags = {
+        let flags = dp.CPU.mcucsr.read().bits();
+        unsafe { dp.CPU.mcucsr.write(|w| w.bits(0)) };
+        flags
+    };
+    flags & 0x0F
+}
+
+/// Watchdog prescaler codes (WDP3..0): 0b0000 ≈ 16 ms, 0b0110 ≈ 1 s on both chips (the
+/// ATmega16/32 have no WDP3, and their ≈ 1 s code is 0b110 as well).
+pub const WATCHDOG_16MS: u8 = 0b000;
+/// See [`WATCHDOG_16MS`].
+pub const WATCHDOG_1S: u8 = 0b110;
+
+/// Turns the watchdog on in reset mode with prescaler code `prescaler`.
+pub fn watchdog_enable(prescaler: u8) {
+    let dp = peripherals();
+    const WDE: u8 = 1 << 3;
+    const WDCE: u8 = 1 << 4; // WDTOE on the ATmega16/32
+    avr_device::interrupt::free(|_| {
+        avr_device::asm::wdr();
+        #[cfg(feature = "atmega328p")]
+        unsafe {
+            // Timed sequence: WDCE|WDE, then the new value within four cycles.
+            dp.WDT.wdtcsr.write(|w| w.bits(WDCE | WDE));
+            dp.WDT.wdtcsr.write(|w| w.bits(WDE | (prescaler & 0b111)));
+        }
+        #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+        unsafe {
+            dp.WDT.wdtcr.write(|w| w.bits(WDCE | WDE));
+            dp.WDT.wdtcr.write(|w| w.bits(WDE | (prescaler & 0b111)));
+        }
+    });
+}

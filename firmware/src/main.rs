@@ -1,0 +1,90 @@
+//! AVR firmware of the emr-scanner module: wiring only. All decisions are made by
+//! `emr_module::Module`; this crate connects its traits to the MCU's registers.
+//!
+//! | file | what |
+//! |---|---|
+//! | `chip.rs` | registers that differ between ATmega328P and ATmega16/32 |
+//! | `board.rs` | the module's board traits on those peripherals |
+//! | `uart.rs` | interrupt-driven receive ring buffer, blocking transmit |
+//! | `twi.rs` | I²C master with bounded waits |
+//! | `clock.rs` | 1 kHz tick |
+#![no_std]
+#![no_main]
+#![deny(unsafe_code)]
+#![feature(abi_avr_interrupt)]
+
+mod board;
+mod chip;
+mod clock;
+mod twi;
+mod uart;
+
+use emr_module::{Identity, Module, parse_version_part};
+use emr_proto::ResetCause;
+
+/// The version reported in the status: this crate's `Cargo.toml` version.
+const FIRMWARE_VERSION: [u8; 3] = [
+    parse_version_part(env!("CARGO_PKG_VERSION_MAJOR")),
+    parse_version_part(env!("CARGO_PKG_VERSION_MINOR")),
+    parse_version_part(env!("CARGO_PKG_VERSION_PATCH")),
+];
+
+/// The module's logic lives in a static, not on the stack: its size is then part of the static
+/// SRAM figure that `cargo xtask firmware` checks against the budget.
+static mut MODULE: Module = Module::new(Identity { mcu: chip::MCU, firmware_version: FIRMWARE_VERSION });
+
+#[avr_device::entry]
+fn main() -> ! {
+    // First: after a watchdog reset the watchdog runs at its shortest period until WDRF is clear.
+    let reset_cause = ResetCause(chip::take_reset_cause());
+    chip::watchdog_enable(chip::WATCHDOG_1S);
+    let mut board = board::AvrBoard::new();
+    #[allow(unsafe_code)] // Reason: the handlers only touch their own Mutex-guarded statics.
+    unsafe {
+        avr_device::interrupt::enable()
+    };
+    #[allow(unsafe_code, static_mut_refs)] // Reason: `main` is the only user, and it never returns.
+    let module = unsafe { &mut MODULE };
+    module.start(&mut board, reset_cause);
+    loop {
+        module.poll(&mut board);
+    }
+}
+
+#[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+#[cfg(feature = "atmega328p")]
+fn USART_RX() {
+    uart::on_receive();
+}
+
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+#[cfg(any(feature = "atmega16", feature = "atmega32"))]
+fn USART_RXC() {
+    uart::on_receive();
+}
+
+#[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]
+#[cfg(feature = "atmega328p")]
+fn TIMER0_COMPA() {
+    clock::on_tick();
+}
+
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+#[cfg(any(feature = "atmega16", feature = "atmega32"))]
+fn TIMER0_COMP() {
+    clock::on_tick();
+}
+
+/// A panic halts the module with interrupts off and no message: formatting code would not fit,
+/// and the watchdog (not fed any more) restarts the module within a second.
+#[panic_handler]
+fn panic(_info: &core::panic::PanicInfo<'_>) -> ! {
+    avr_device::interrupt::disable();
+    loop {
+        core::hint::spin_loop();
+    }
+}
