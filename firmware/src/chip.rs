@@ -30,7 +30,9 @@ compile_error!("select one MCU feature: atmega328p (default), atmega16 or atmega
     all(feature = "atmega328p", feature = "atmega32"),
     all(feature = "atmega16", feature = "atmega32")
 ))]
-compile_error!("select exactly one MCU feature: atmega328p, atmega16 or atmega32 (use --no-default-features)");
+compile_error!(
+    "select exactly one MCU feature: atmega328p, atmega16 or atmega32 (use --no-default-features)"
+);
 
 /// The MCU reported in the status.
 #[cfg(feature = "atmega328p")]
@@ -77,7 +79,8 @@ const UBRR: u16 = {
 };
 const _: () = {
     let actual = CPU_HZ / (8 * (UBRR as u32 + 1));
-    let error_permille = if actual > BAUD { (actual - BAUD) * 1000 / BAUD } else { (BAUD - actual) * 1000 / BAUD };
+    let error_permille =
+        if actual > BAUD { (actual - BAUD) * 1000 / BAUD } else { (BAUD - actual) * 1000 / BAUD };
     assert!(error_permille <= 25, "UART baud error above 2.5 %");
 };
 
@@ -214,5 +217,8 @@ pub fn watchdog_enable(prescaler: u8) {
             dp.WDT.wdtcr.write(|w| w.bits(WDCE | WDE));
             dp.WDT.wdtcr.write(|w| w.bits(WDE | (prescaler & 0b111)));
         }
+        // Restart the count with the new period (simavr, like the hardware, times the period
+        // from the last `wdr`).
+        avr_device::asm::wdr();
     });
 }

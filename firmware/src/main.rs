@@ -31,7 +31,8 @@ const FIRMWARE_VERSION: [u8; 3] = [
 
 /// The module's logic lives in a static, not on the stack: its size is then part of the static
 /// SRAM figure that `cargo xtask firmware` checks against the budget.
-static mut MODULE: Module = Module::new(Identity { mcu: chip::MCU, firmware_version: FIRMWARE_VERSION });
+static mut MODULE: Module =
+    Module::new(Identity { mcu: chip::MCU, firmware_version: FIRMWARE_VERSION });
 
 #[avr_device::entry]
 fn main() -> ! {

@@ -165,7 +165,11 @@ impl Twi {
         }
     }
 
-    fn run(&self, address: SevenBitAddress, operations: &mut [Operation<'_>]) -> Result<(), TwiError> {
+    fn run(
+        &self,
+        address: SevenBitAddress,
+        operations: &mut [Operation<'_>],
+    ) -> Result<(), TwiError> {
         let count = operations.len();
         let mut previous_read: Option<bool> = None;
         for index in 0..count {
@@ -203,7 +207,11 @@ impl i2c::ErrorType for Twi {
 }
 
 impl i2c::I2c for Twi {
-    fn transaction(&mut self, address: SevenBitAddress, operations: &mut [Operation<'_>]) -> Result<(), TwiError> {
+    fn transaction(
+        &mut self,
+        address: SevenBitAddress,
+        operations: &mut [Operation<'_>],
+    ) -> Result<(), TwiError> {
         let result = self.run(address, operations);
         if result.is_err() {
             self.recover();

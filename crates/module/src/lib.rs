@@ -36,7 +36,7 @@ mod module;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use module::{Identity, Module, EEPROM_ADDRESS};
+pub use module::{EEPROM_ADDRESS, Identity, Module};
 
 /// Parses a decimal version component at compile time (`"12"` → 12); non-digits end it.
 #[must_use]

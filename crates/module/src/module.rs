@@ -4,9 +4,8 @@ use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
 use emr_proto::request::opcode;
 use emr_proto::{
-    ErrorCode, ErrorReply, FaultReport, Mcu, ModuleState, PROTOCOL_VERSION, Refusal, Request,
-    RequestFrame, ResetCause, Response, ResponseFrame, SlotState, Status, StatusFlags,
-    MAX_FRAME_LEN,
+    ErrorCode, ErrorReply, FaultReport, MAX_FRAME_LEN, Mcu, ModuleState, PROTOCOL_VERSION, Refusal,
+    Request, RequestFrame, ResetCause, Response, ResponseFrame, SlotState, Status, StatusFlags,
 };
 
 use crate::board::{Board, SerialLink};
@@ -131,7 +130,9 @@ impl Module {
                     }
                 };
                 match *head {
-                    [seq, op, ..] => Refusal { seq, op: op & 0x7F, reply: ErrorReply::new(code, 0) },
+                    [seq, op, ..] => {
+                        Refusal { seq, op: op & 0x7F, reply: ErrorReply::new(code, 0) }
+                    }
                     _ => return Some(false),
                 }
             }
@@ -161,8 +162,12 @@ impl Module {
                     return None;
                 }
                 match refusal.reply.code {
-                    ErrorCode::BadCrc => self.counters.crc_errors = self.counters.crc_errors.saturating_add(1),
-                    ErrorCode::Malformed => self.counters.malformed = self.counters.malformed.saturating_add(1),
+                    ErrorCode::BadCrc => {
+                        self.counters.crc_errors = self.counters.crc_errors.saturating_add(1)
+                    }
+                    ErrorCode::Malformed => {
+                        self.counters.malformed = self.counters.malformed.saturating_add(1)
+                    }
                     _ => self.counters.frames_ok = self.counters.frames_ok.saturating_add(1),
                 }
                 self.refuse(refusal);
@@ -194,7 +199,11 @@ impl Module {
         self.state
     }
 
-    fn execute<B: Board>(&mut self, request: Request<'_>, board: &mut B) -> Result<Response<'static>, ErrorReply> {
+    fn execute<B: Board>(
+        &mut self,
+        request: Request<'_>,
+        board: &mut B,
+    ) -> Result<Response<'static>, ErrorReply> {
         match request {
             Request::Status => Ok(Response::Status(self.status(board))),
             Request::Faults => {
@@ -250,9 +259,13 @@ impl Module {
             Ok(len) => len,
             // Every payload the module builds fits; should one not, say so rather than send a
             // truncated frame.
-            Err(_) => ResponseFrame { seq, op, outcome: Err(ErrorReply::new(ErrorCode::HardwareFault, 0)) }
-                .emit(&mut self.response)
-                .unwrap_or(0),
+            Err(_) => ResponseFrame {
+                seq,
+                op,
+                outcome: Err(ErrorReply::new(ErrorCode::HardwareFault, 0)),
+            }
+            .emit(&mut self.response)
+            .unwrap_or(0),
         };
     }
 

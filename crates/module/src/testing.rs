@@ -16,8 +16,8 @@ use emr_proto::cobs::{Decoded, Decoder};
 use emr_proto::frame::write_uart_frame;
 use emr_proto::{MAX_FRAME_LEN, RequestFrame};
 
-use crate::board::{Board, SerialLink, System};
 use crate::EEPROM_ADDRESS;
+use crate::board::{Board, SerialLink, System};
 
 /// A serial link made of two queues.
 #[derive(Debug, Default, Clone)]

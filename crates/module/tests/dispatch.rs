@@ -1,19 +1,22 @@
 //! The command loop against the reference board: one response per request, typed errors,
 //! retransmission, garbage.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
+
 use emr_module::testing::TestBoard;
 use emr_module::{Identity, Module};
 use emr_proto::crc::crc16;
 use emr_proto::testing::request;
 use emr_proto::{
-    ErrorCode, ErrorReply, Mcu, ModuleState, Request, RequestFrame, ResetCause, Response, ResponseFrame,
-    SensorId, StatusFlags,
+    ErrorCode, ErrorReply, Mcu, ModuleState, Request, RequestFrame, ResetCause, Response,
+    ResponseFrame, SensorId, StatusFlags,
 };
 use proptest::prelude::*;
 
 fn started() -> (Module, TestBoard) {
     let mut board = TestBoard::new();
-    let mut module = Module::new(Identity { mcu: Mcu::HostSimulation, firmware_version: [1, 2, 3] });
+    let mut module =
+        Module::new(Identity { mcu: Mcu::HostSimulation, firmware_version: [1, 2, 3] });
     module.start(&mut board, ResetCause::POWER_ON);
     assert_eq!(board.take_frames().len(), 1, "the ready event");
     (module, board)
@@ -55,7 +58,9 @@ fn start_should_report_a_missing_eeprom() {
     let mut module = Module::new(Identity { mcu: Mcu::Atmega328p, firmware_version: [0, 1, 0] });
     module.start(&mut board, ResetCause::POWER_ON);
     let frames = board.take_frames();
-    let Ok(Response::Status(status)) = ResponseFrame::parse(&frames[0]).unwrap().outcome else { panic!() };
+    let Ok(Response::Status(status)) = ResponseFrame::parse(&frames[0]).unwrap().outcome else {
+        panic!()
+    };
     assert!(!status.flags.contains(StatusFlags::EEPROM_PRESENT));
 }
 
@@ -104,7 +109,8 @@ fn unknown_opcode_and_bad_sensor_should_get_their_codes() {
     board.send_raw(&with_crc(&[2, b'a', b'Q']));
     board.send_raw(&with_crc(&[3, b'b', b'0']));
     let frames = exchange(&mut module, &mut board);
-    let outcomes: Vec<_> = frames.iter().map(|f| ResponseFrame::parse(f).unwrap().outcome).collect();
+    let outcomes: Vec<_> =
+        frames.iter().map(|f| ResponseFrame::parse(f).unwrap().outcome).collect();
     assert_eq!(
         outcomes,
         [

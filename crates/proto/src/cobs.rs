@@ -249,7 +249,10 @@ mod tests {
         out
     }
 
-    fn decode_all<const N: usize>(decoder: &mut Decoder<N>, bytes: &[u8]) -> Vec<Result<Vec<u8>, FrameError>> {
+    fn decode_all<const N: usize>(
+        decoder: &mut Decoder<N>,
+        bytes: &[u8],
+    ) -> Vec<Result<Vec<u8>, FrameError>> {
         let mut out = Vec::new();
         for &b in bytes {
             match decoder.push(b) {

@@ -246,13 +246,12 @@ impl<'a> ResponseFrame<'a> {
         if !frame.is_response() {
             return Err(ResponseError::Frame(FrameError::WrongDirection));
         }
-        let (status, payload) = frame.into_body().split_first().ok_or(ResponseError::Frame(FrameError::TooShort))?;
+        let (status, payload) =
+            frame.into_body().split_first().ok_or(ResponseError::Frame(FrameError::TooShort))?;
         let op = frame.opcode();
         let outcome = match ErrorCode::from_byte(*status) {
             None => Ok(Response::parse(op, payload).map_err(ResponseError::Payload)?),
-            Some(code) => {
-                Err(ErrorReply::new(code, payload.first().copied().unwrap_or(0)))
-            }
+            Some(code) => Err(ErrorReply::new(code, payload.first().copied().unwrap_or(0))),
         };
         Ok(Self { seq: frame.seq(), op, outcome })
     }
@@ -348,7 +347,10 @@ mod tests {
     #[test]
     fn short_frames_should_be_malformed() {
         for raw in [&[][..], &[1], &[1, 2], &[1, 2, 3]] {
-            assert_eq!(RequestFrame::parse(raw).map_err(|r| r.reply.code), Err(ErrorCode::Malformed));
+            assert_eq!(
+                RequestFrame::parse(raw).map_err(|r| r.reply.code),
+                Err(ErrorCode::Malformed)
+            );
         }
     }
 

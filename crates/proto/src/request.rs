@@ -552,13 +552,17 @@ impl<'a> Request<'a> {
                 }
                 Self::EepromWrite { address, data }
             }
-            opcode::COMMIT_IMAGE => Self::CommitImage { sensor: sensor(&mut reader)?, model: reader.u8()? },
+            opcode::COMMIT_IMAGE => {
+                Self::CommitImage { sensor: sensor(&mut reader)?, model: reader.u8()? }
+            }
             opcode::POWER => Self::Power(match reader.is_empty() {
                 true => PowerCommand::Query,
                 false => match reader.u8()? {
                     0 => PowerCommand::AllOff,
                     b'd' => PowerCommand::Drive,
-                    byte => PowerCommand::Sensor(SensorId::from_wire(byte).ok_or(ErrorReply::bad_argument(0))?),
+                    byte => PowerCommand::Sensor(
+                        SensorId::from_wire(byte).ok_or(ErrorReply::bad_argument(0))?,
+                    ),
                 },
             }),
             opcode::OPTION => {
@@ -674,7 +678,8 @@ fn motor_command(reader: &mut Reader<'_>) -> Result<MotorCommand, ErrorReply> {
         b'q' => MotorCommand::Query,
         b'c' => {
             let at = reader.index();
-            let profile = RampProfile::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
+            let profile =
+                RampProfile::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
             let start_rate_sps = reader.u16()?;
             let max_rate_sps = reader.u16()?;
             let accel = reader.u16()?;
@@ -715,7 +720,10 @@ mod tests {
     #[test]
     fn table_17_requests_should_deconstruct() {
         assert_eq!(Request::parse(0x61, &[0x50]), Ok(Request::Adc(SensorId::new(32).unwrap())));
-        assert_eq!(Request::parse(0x6E, &[0x61]), Ok(Request::Motor(MotorId::Two, MotorCommand::Off)));
+        assert_eq!(
+            Request::parse(0x6E, &[0x61]),
+            Ok(Request::Motor(MotorId::Two, MotorCommand::Off))
+        );
         assert_eq!(Request::parse(0x65, &[]), Ok(Request::Scan));
     }
 

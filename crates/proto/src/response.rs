@@ -3,7 +3,7 @@
 //! Which payload a successful response carries follows from its opcode alone, so a response can
 //! be decoded without knowing the request.
 
-use crate::request::{GridKind, RampProfile, ScanConfig, ScanMode, SENSOR_COUNT, opcode};
+use crate::request::{GridKind, RampProfile, SENSOR_COUNT, ScanConfig, ScanMode, opcode};
 use crate::wire::{BufferTooSmall, Reader, Writer};
 use crate::{ErrorCode, ErrorReply};
 
@@ -517,7 +517,9 @@ impl<'a> RangesChunk<'a> {
     /// [`ErrorCode::BadArgument`] when `samples` is not a whole number of samples or holds more
     /// than [`RangesChunk::MAX_SAMPLES`].
     pub fn new(total: u16, first: u16, samples: &'a [u8]) -> Result<Self, ErrorReply> {
-        if samples.len() % RangeSample::LEN != 0 || samples.len() > Self::MAX_SAMPLES * RangeSample::LEN {
+        if samples.len() % RangeSample::LEN != 0
+            || samples.len() > Self::MAX_SAMPLES * RangeSample::LEN
+        {
             return Err(ErrorReply::bad_argument(4));
         }
         Ok(Self { total, first, samples })
@@ -702,12 +704,16 @@ impl<'a> Response<'a> {
                 let offset = reader.u16()?;
                 let data = reader.rest();
                 if data.len() > GridChunk::MAX_DATA {
-                    return Err(ErrorReply::bad_argument(u8::try_from(GridChunk::HEADER_LEN).unwrap_or(0)));
+                    return Err(ErrorReply::bad_argument(
+                        u8::try_from(GridChunk::HEADER_LEN).unwrap_or(0),
+                    ));
                 }
                 Self::Grid(GridChunk { kind, width, height, cell_mm, total_bytes, offset, data })
             }
             opcode::EEPROM_READ => Self::EepromData(reader.rest()),
-            opcode::UNLOCK | opcode::EEPROM_WRITE | opcode::COMMIT_IMAGE | opcode::RESET => Self::Done,
+            opcode::UNLOCK | opcode::EEPROM_WRITE | opcode::COMMIT_IMAGE | opcode::RESET => {
+                Self::Done
+            }
             opcode::POWER => Self::Power(PowerStatus {
                 sensor: reader.u8()?,
                 flags: PowerFlags(reader.u8()?),

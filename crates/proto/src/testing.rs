@@ -28,13 +28,22 @@ pub fn motor() -> impl Strategy<Value = MotorId> {
 
 /// Any ramp profile.
 pub fn profile() -> impl Strategy<Value = RampProfile> {
-    prop_oneof![Just(RampProfile::Linear), Just(RampProfile::Exponential), Just(RampProfile::SCurve)]
+    prop_oneof![
+        Just(RampProfile::Linear),
+        Just(RampProfile::Exponential),
+        Just(RampProfile::SCurve)
+    ]
 }
 
 /// Any ramp configuration (not necessarily one a planner accepts).
 pub fn ramp_config() -> impl Strategy<Value = RampConfig> {
     (profile(), any::<u16>(), any::<u16>(), any::<u16>()).prop_map(
-        |(profile, start_rate_sps, max_rate_sps, accel)| RampConfig { profile, start_rate_sps, max_rate_sps, accel },
+        |(profile, start_rate_sps, max_rate_sps, accel)| RampConfig {
+            profile,
+            start_rate_sps,
+            max_rate_sps,
+            accel,
+        },
     )
 }
 
@@ -124,7 +133,8 @@ pub fn request() -> impl Strategy<Value = OwnedRequest> {
         any::<u16>().prop_map(|first| Request::Ranges { first }),
         (prop_oneof![Just(GridKind::Occupancy), Just(GridKind::Ternary)], any::<u16>())
             .prop_map(|(kind, offset)| Request::Grid { kind, offset }),
-        (any::<u16>(), 1..=EEPROM_READ_MAX).prop_map(|(address, len)| Request::EepromRead { address, len }),
+        (any::<u16>(), 1..=EEPROM_READ_MAX)
+            .prop_map(|(address, len)| Request::EepromRead { address, len }),
         Just(Request::Unlock),
         (sensor(), any::<u8>()).prop_map(|(sensor, model)| Request::CommitImage { sensor, model }),
         prop_oneof![
@@ -136,7 +146,8 @@ pub fn request() -> impl Strategy<Value = OwnedRequest> {
         .prop_map(Request::Power),
         prop_oneof![
             (0..option_key_max()).prop_map(|key| OptionCommand::Get { key }),
-            (0..option_key_max(), any::<u16>()).prop_map(|(key, value)| OptionCommand::Set { key, value }),
+            (0..option_key_max(), any::<u16>())
+                .prop_map(|(key, value)| OptionCommand::Set { key, value }),
             Just(OptionCommand::Save),
         ]
         .prop_map(Request::Option),
@@ -234,58 +245,83 @@ pub fn status() -> impl Strategy<Value = Status> {
         any::<u8>(),
         proptest::array::uniform32(0..16u8),
     )
-        .prop_map(|(protocol_version, firmware_version, mcu, state, reset, flags, uptime_ms, last_error, slots)| Status {
-            protocol_version,
-            firmware_version,
-            mcu: Mcu::from_byte(mcu),
-            state: ModuleState::from_byte(state),
-            reset_cause: ResetCause(reset),
-            flags: StatusFlags(flags),
-            uptime_ms,
-            last_error,
-            slots: slots.map(SlotState::from_nibble),
-        })
+        .prop_map(
+            |(
+                protocol_version,
+                firmware_version,
+                mcu,
+                state,
+                reset,
+                flags,
+                uptime_ms,
+                last_error,
+                slots,
+            )| Status {
+                protocol_version,
+                firmware_version,
+                mcu: Mcu::from_byte(mcu),
+                state: ModuleState::from_byte(state),
+                reset_cause: ResetCause(reset),
+                flags: StatusFlags(flags),
+                uptime_ms,
+                last_error,
+                slots: slots.map(SlotState::from_nibble),
+            },
+        )
 }
 
 /// Any successful response payload.
 pub fn response() -> impl Strategy<Value = OwnedResponse> {
     let plain = prop_oneof![
         any::<u16>().prop_map(|raw| Response::Adc { raw }),
-        (any::<u16>(), any::<u16>(), any::<u8>())
-            .prop_map(|(distance_mm, raw, q)| Response::Distance(Distance { distance_mm, raw, quality: Quality(q) })),
+        (any::<u16>(), any::<u16>(), any::<u8>()).prop_map(|(distance_mm, raw, q)| {
+            Response::Distance(Distance { distance_mm, raw, quality: Quality(q) })
+        }),
         proptest::array::uniform32(any::<u16>()).prop_map(Response::AllAdc),
         proptest::array::uniform32(any::<u16>()).prop_map(Response::AllDistances),
-        (any::<u16>(), any::<u32>(), any::<u32>()).prop_map(|(points, estimate_ms, seed_formula_ms)| {
-            Response::ScanStarted(ScanStarted { points, estimate_ms, seed_formula_ms })
-        }),
+        (any::<u16>(), any::<u32>(), any::<u32>()).prop_map(
+            |(points, estimate_ms, seed_formula_ms)| {
+                Response::ScanStarted(ScanStarted { points, estimate_ms, seed_formula_ms })
+            }
+        ),
         (any::<u8>(), profile(), any::<i32>(), any::<i32>(), any::<u16>()).prop_map(
             |(flags, profile, position_steps, target_steps, interval_ticks)| {
-                Response::Motor(MotorStatus { flags: MotorFlags(flags), profile, position_steps, target_steps, interval_ticks })
+                Response::Motor(MotorStatus {
+                    flags: MotorFlags(flags),
+                    profile,
+                    position_steps,
+                    target_steps,
+                    interval_ticks,
+                })
             }
         ),
         status().prop_map(Response::Status),
-        (any::<u8>(), any::<u32>(), any::<[u16; 5]>(), any::<[u8; 2]>()).prop_map(|(flags, faulty, counters, last_error)| {
-            Response::Faults(FaultReport {
-                flags: FaultFlags(flags),
-                faulty_sensors: faulty,
-                frames_ok: counters[0],
-                crc_errors: counters[1],
-                malformed: counters[2],
-                too_long: counters[3],
-                rx_overruns: counters[4],
-                last_error,
-            })
-        }),
+        (any::<u8>(), any::<u32>(), any::<[u16; 5]>(), any::<[u8; 2]>()).prop_map(
+            |(flags, faulty, counters, last_error)| {
+                Response::Faults(FaultReport {
+                    flags: FaultFlags(flags),
+                    faulty_sensors: faulty,
+                    frames_ok: counters[0],
+                    crc_errors: counters[1],
+                    malformed: counters[2],
+                    too_long: counters[3],
+                    rx_overruns: counters[4],
+                    last_error,
+                })
+            }
+        ),
         scan_config().prop_map(Response::ScanConfig),
         Just(Response::Done),
-        (any::<u8>(), any::<u8>(), any::<[u32; 4]>()).prop_map(|(sensor, flags, ms)| Response::Power(PowerStatus {
-            sensor,
-            flags: PowerFlags(flags),
-            sensor_on_ms: ms[0],
-            motor_1_on_ms: ms[1],
-            motor_2_on_ms: ms[2],
-            mcu_awake_ms: ms[3],
-        })),
+        (any::<u8>(), any::<u8>(), any::<[u32; 4]>()).prop_map(|(sensor, flags, ms)| {
+            Response::Power(PowerStatus {
+                sensor,
+                flags: PowerFlags(flags),
+                sensor_on_ms: ms[0],
+                motor_1_on_ms: ms[1],
+                motor_2_on_ms: ms[2],
+                mcu_awake_ms: ms[3],
+            })
+        }),
         (any::<u8>(), any::<u16>()).prop_map(|(key, value)| Response::OptionValue { key, value }),
     ];
     prop_oneof![

@@ -1,5 +1,7 @@
 //! Property tests of the codec: round trips, garbage, resynchronisation.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
+
 use emr_proto::cobs::{Decoded, Decoder};
 use emr_proto::frame::write_uart_frame;
 use emr_proto::testing::{error_reply, motor, request, response};

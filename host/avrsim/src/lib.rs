@@ -189,14 +189,16 @@ impl Avr {
     /// [`SimError::Load`] when the file is missing or not an AVR ELF; [`SimError::UnknownMcu`].
     pub fn load(mcu: Mcu, elf: impl AsRef<Path>) -> Result<Self, SimError> {
         let path = elf.as_ref();
-        let load_error = |reason: String| SimError::Load { path: path.display().to_string(), reason };
+        let load_error =
+            |reason: String| SimError::Load { path: path.display().to_string(), reason };
         let bytes = std::fs::read(path).map_err(|e| load_error(e.to_string()))?;
         if bytes.get(..4) != Some(b"\x7fELF") || bytes.get(18) != Some(&0x53) {
             return Err(load_error("not an AVR ELF file".into()));
         }
         silence_logger();
         let name = CString::new(mcu.name()).map_err(|_| SimError::UnknownMcu(mcu.name()))?;
-        let c_path = CString::new(path.display().to_string()).map_err(|_| load_error("path contains NUL".into()))?;
+        let c_path = CString::new(path.display().to_string())
+            .map_err(|_| load_error("path contains NUL".into()))?;
         // SAFETY: a zeroed elf_firmware_t is its documented initial state; `elf_read_firmware`
         // returns -1 instead of exiting on failure.
         let mut firmware: Box<ffi::elf_firmware_t> = Box::new(unsafe { std::mem::zeroed() });
@@ -257,9 +259,21 @@ impl Avr {
             ffi::avr_ioctl(avr, ioctl(b'u', b'a', b's', b'0'), (&raw mut flags).cast());
             let code = ioctl(b'u', b'a', b'r', b'0');
             (*self.shared).uart_input_irq = self.getirq(code, ffi::UART_IRQ_INPUT);
-            ffi::avr_irq_register_notify(self.getirq(code, ffi::UART_IRQ_OUTPUT), Some(on_uart_output), self.shared.cast());
-            ffi::avr_irq_register_notify(self.getirq(code, ffi::UART_IRQ_OUT_XON), Some(on_uart_xon), self.shared.cast());
-            ffi::avr_irq_register_notify(self.getirq(code, ffi::UART_IRQ_OUT_XOFF), Some(on_uart_xoff), self.shared.cast());
+            ffi::avr_irq_register_notify(
+                self.getirq(code, ffi::UART_IRQ_OUTPUT),
+                Some(on_uart_output),
+                self.shared.cast(),
+            );
+            ffi::avr_irq_register_notify(
+                self.getirq(code, ffi::UART_IRQ_OUT_XON),
+                Some(on_uart_xon),
+                self.shared.cast(),
+            );
+            ffi::avr_irq_register_notify(
+                self.getirq(code, ffi::UART_IRQ_OUT_XOFF),
+                Some(on_uart_xoff),
+                self.shared.cast(),
+            );
         }
     }
 
@@ -330,7 +344,12 @@ impl Avr {
     ///
     /// # Errors
     /// [`SimError::Timeout`] naming `what`, or as [`Avr::step`].
-    pub fn run_until(&mut self, what: &'static str, max_cycles: u64, mut done: impl FnMut(&mut Self) -> bool) -> Result<(), SimError> {
+    pub fn run_until(
+        &mut self,
+        what: &'static str,
+        max_cycles: u64,
+        mut done: impl FnMut(&mut Self) -> bool,
+    ) -> Result<(), SimError> {
         let start = self.cycles();
         while !done(self) {
             if self.cycles() - start > max_cycles {
@@ -424,7 +443,11 @@ impl Avr {
         // SAFETY: avr_ioport_state_t is plain data filled by the ioctl.
         let mut state: ffi::avr_ioport_state_t = unsafe { std::mem::zeroed() };
         let status = unsafe {
-            ffi::avr_ioctl(self.avr.as_ptr(), ioctl(b'i', b'o', b's', port as u8), (&raw mut state).cast())
+            ffi::avr_ioctl(
+                self.avr.as_ptr(),
+                ioctl(b'i', b'o', b's', port as u8),
+                (&raw mut state).cast(),
+            )
         };
         if status != 0 {
             return (false, false);
@@ -436,7 +459,13 @@ impl Avr {
     /// Starts recording the changes of a pin, each stamped with its cycle.
     pub fn watch_pin(&mut self, port: char, pin: u8) -> WatchId {
         let index = self.watch_boxes.len();
-        let watch = Box::into_raw(Box::new(Watch { port, pin, edges: Vec::new(), level: None, shared: self.shared }));
+        let watch = Box::into_raw(Box::new(Watch {
+            port,
+            pin,
+            edges: Vec::new(),
+            level: None,
+            shared: self.shared,
+        }));
         self.watch_boxes.push(watch);
         let irq = self.getirq(ioctl(b'i', b'o', b'g', port as u8), u32::from(pin));
         if !irq.is_null() {
@@ -503,7 +532,9 @@ impl Avr {
         let start = usize::from(address).min(end);
         let stop = start.saturating_add(bytes.len()).min(end);
         // SAFETY: as `read_data`; simavr is not running.
-        unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), core.data.add(start), stop - start) };
+        unsafe {
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), core.data.add(start), stop - start)
+        };
     }
 
     /// The last SRAM address.

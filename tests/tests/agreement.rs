@@ -1,0 +1,63 @@
+//! Firmware and host agree bit for bit: the same requests, sent to the real firmware in simavr
+//! and to `emr_module::Module` compiled for the host, get byte-identical responses.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
+
+use emr_avrsim::Mcu;
+use emr_module::testing::TestBoard;
+use emr_module::{Identity, Module};
+use emr_proto::testing::{OwnedRequest, request};
+use emr_proto::{MAX_FRAME_LEN, Request, RequestFrame, ResetCause, Response, ResponseFrame};
+use emr_tests::Sim;
+use proptest::prelude::*;
+
+/// Status responses carry the uptime, which differs between the two clocks: blank it.
+fn without_uptime(mut frame: Vec<u8>) -> Vec<u8> {
+    if ResponseFrame::parse(&frame).is_ok_and(|r| matches!(r.outcome, Ok(Response::Status(_)))) {
+        // seq, op, status, then the status payload: uptime at payload bytes 8..12.
+        frame[3 + 8..3 + 12].fill(0);
+        let len = frame.len();
+        let crc = emr_proto::crc::crc16(&frame[..len - 2]).to_le_bytes();
+        frame[len - 2..].copy_from_slice(&crc);
+    }
+    frame
+}
+
+fn firmware_identity(ready: &[u8]) -> Identity {
+    let Ok(Response::Status(status)) = ResponseFrame::parse(ready).unwrap().outcome else {
+        panic!()
+    };
+    Identity { mcu: status.mcu, firmware_version: status.firmware_version }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn firmware_and_host_must_answer_alike(requests in proptest::collection::vec(request(), 1..12)) {
+        let (mut sim, ready) = Sim::boot(Mcu::Atmega328p);
+        let mut board = TestBoard::new();
+        let mut module = Module::new(firmware_identity(&ready));
+        module.start(&mut board, ResetCause::POWER_ON);
+        let host_ready = board.take_frames().remove(0);
+        prop_assert_eq!(without_uptime(host_ready), without_uptime(ready));
+
+        for (index, owned) in requests.iter().enumerate() {
+            let request: Request<'_> = owned.as_request();
+            if matches!(owned, OwnedRequest::Plain(Request::Reset)) {
+                continue; // a restart is its own test
+            }
+            let seq = (index + 1) as u8;
+            let firmware = without_uptime({
+                let mut raw = [0u8; MAX_FRAME_LEN];
+                let len = RequestFrame { seq, request }.emit(&mut raw).unwrap();
+                sim.send_raw(&raw[..len]);
+                sim.next_frame(500).unwrap()
+            });
+            board.send_request(RequestFrame { seq, request });
+            module.poll(&mut board);
+            let host = without_uptime(board.take_frames().remove(0));
+            prop_assert_eq!(firmware, host, "request {:?}", request);
+        }
+    }
+}

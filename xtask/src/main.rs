@@ -1,0 +1,387 @@
+//! `cargo xtask <step>`: the named build, check and test steps of emr-scanner.
+//!
+//! | step | what |
+//! |---|---|
+//! | `firmware [--mcu M \| --all]` | build the AVR firmware (release, LTO): ELF + Intel HEX in `firmware/target/`, size table against the budgets |
+//! | `avr-check` | `cargo check` every `no_std` core for `avr-none` |
+//! | `flash --port P [--mcu M]` | upload the HEX to a board with avrdude |
+//! | `test` | everything CI runs: format, lints, docs, `avr-check`, all firmware builds, all tests (host and simulator) |
+//!
+//! The AVR steps need nightly Rust with `rust-src`: rustup's `nightly` (the component is added
+//! when missing), else Debian's `rustc-web`/`cargo-web`/`rust-web-src` with `RUSTC_BOOTSTRAP=1`.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // Reason: a command-line tool.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+use anyhow::{Context, Result, bail};
+
+/// The MCUs the firmware is built for, with their budgets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Target {
+    mcu: &'static str,
+    feature: &'static str,
+    /// Flash the firmware may use (bytes).
+    flash_budget: u32,
+    /// Static SRAM (.data + .bss) the firmware may use (bytes); the rest is stack.
+    sram_budget: u32,
+    flash_size: u32,
+    sram_size: u32,
+    /// avrdude's part name and programmer for `flash`.
+    avrdude_part: &'static str,
+}
+
+const TARGETS: [Target; 3] = [
+    Target {
+        mcu: "atmega328p",
+        feature: "atmega328p",
+        flash_budget: 16 * 1024,
+        sram_budget: 1024,
+        flash_size: 32 * 1024,
+        sram_size: 2048,
+        avrdude_part: "m328p",
+    },
+    Target {
+        mcu: "atmega16",
+        feature: "atmega16",
+        flash_budget: 16 * 1024,
+        sram_budget: 640,
+        flash_size: 16 * 1024,
+        sram_size: 1024,
+        avrdude_part: "m16",
+    },
+    Target {
+        mcu: "atmega32",
+        feature: "atmega32",
+        flash_budget: 16 * 1024,
+        sram_budget: 1024,
+        flash_size: 32 * 1024,
+        sram_size: 2048,
+        avrdude_part: "m32",
+    },
+];
+
+fn target(mcu: &str) -> Result<Target> {
+    TARGETS.iter().copied().find(|t| t.mcu == mcu).with_context(|| {
+        let names: Vec<_> = TARGETS.iter().map(|t| t.mcu).collect();
+        format!("unknown MCU `{mcu}`; choose one of {}", names.join(", "))
+    })
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
+}
+
+fn main() -> ExitCode {
+    match run(std::env::args().skip(1).collect()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("xtask: error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Vec<String>) -> Result<()> {
+    let (step, rest) = args.split_first().map(|(s, r)| (s.as_str(), r)).unwrap_or(("help", &[]));
+    match step {
+        "firmware" => {
+            let targets = match option(rest, "--mcu")? {
+                _ if rest.iter().any(|a| a == "--all") => TARGETS.to_vec(),
+                Some(mcu) => vec![target(&mcu)?],
+                None => vec![TARGETS[0]],
+            };
+            let toolchain = Toolchain::detect()?;
+            for t in &targets {
+                build_firmware(&toolchain, t)?;
+            }
+            Ok(())
+        }
+        "avr-check" => avr_check(&Toolchain::detect()?),
+        "flash" => {
+            let port = option(rest, "--port")?
+                .context("`flash` needs `--port PORT` (e.g. /dev/ttyUSB0)")?;
+            let t = target(&option(rest, "--mcu")?.unwrap_or_else(|| TARGETS[0].mcu.into()))?;
+            flash(&t, &port)
+        }
+        "test" => test_all(),
+        "help" | "--help" | "-h" => {
+            println!(
+                "usage: cargo xtask <firmware [--mcu M|--all] | avr-check | flash --port P [--mcu M] | test>"
+            );
+            Ok(())
+        }
+        other => bail!("unknown step `{other}`; run `cargo xtask help`"),
+    }
+}
+
+/// The value after `name`, if `name` is present.
+fn option(args: &[String], name: &str) -> Result<Option<String>> {
+    match args.iter().position(|a| a == name) {
+        None => Ok(None),
+        Some(at) => {
+            args.get(at + 1).cloned().map(Some).with_context(|| format!("`{name}` needs a value"))
+        }
+    }
+}
+
+/// How nightly features are obtained for the AVR builds.
+#[derive(Debug, Clone)]
+enum Toolchain {
+    /// rustup's `nightly`, with `rust-src`.
+    RustupNightly,
+    /// Debian's `rustc-web`, unlocked with `RUSTC_BOOTSTRAP=1`.
+    Debian { cargo: PathBuf, rustc: PathBuf },
+}
+
+impl Toolchain {
+    /// rustup's nightly if it works, else Debian's compiler. `EMR_AVR_TOOLCHAIN=debian` skips
+    /// rustup (to test the fallback).
+    fn detect() -> Result<Self> {
+        let forced_debian = std::env::var("EMR_AVR_TOOLCHAIN").is_ok_and(|v| v == "debian");
+        if !forced_debian && let Some(toolchain) = Self::rustup_nightly() {
+            return Ok(toolchain);
+        }
+        let (cargo, rustc) = (PathBuf::from("/usr/bin/cargo"), PathBuf::from("/usr/bin/rustc"));
+        if cargo.exists() && rustc.exists() {
+            let version = capture(Command::new(&rustc).arg("--version")).unwrap_or_default();
+            println!(
+                "toolchain: Debian {} (no rustup nightly), with RUSTC_BOOTSTRAP=1",
+                version.trim()
+            );
+            return Ok(Self::Debian { cargo, rustc });
+        }
+        bail!(
+            "no toolchain for the AVR build: install rustup's nightly with rust-src \
+             (`rustup toolchain install nightly --component rust-src`) or Debian's \
+             `apt-get install rustc-web cargo-web rust-web-src`"
+        )
+    }
+
+    fn rustup_nightly() -> Option<Self> {
+        let version =
+            capture(Command::new("rustup").args(["run", "nightly", "rustc", "--version"])).ok()?;
+        let installed = capture(Command::new("rustup").args([
+            "component",
+            "list",
+            "--toolchain",
+            "nightly",
+            "--installed",
+        ]))
+        .ok()?;
+        if !installed.lines().any(|l| l.starts_with("rust-src")) {
+            println!("toolchain: adding rust-src to rustup's nightly");
+            let added = Command::new("rustup")
+                .args(["component", "add", "rust-src", "--toolchain", "nightly"])
+                .status();
+            if !added.is_ok_and(|s| s.success()) {
+                println!("toolchain: could not add rust-src to nightly; trying Debian's rustc-web");
+                return None;
+            }
+        }
+        println!("toolchain: rustup {}", version.trim());
+        Some(Self::RustupNightly)
+    }
+
+    /// A `cargo` command with nightly features, run in `dir`.
+    fn cargo(&self, dir: &Path) -> Command {
+        match self {
+            Self::RustupNightly => {
+                let mut command = Command::new("rustup");
+                command.args(["run", "nightly", "cargo"]).current_dir(dir);
+                command
+            }
+            Self::Debian { cargo, rustc } => {
+                let mut command = Command::new(cargo);
+                command
+                    .current_dir(dir)
+                    .env("RUSTC", rustc)
+                    .env("RUSTC_BOOTSTRAP", "1")
+                    .env_remove("RUSTUP_TOOLCHAIN")
+                    .env_remove("RUSTDOC");
+                command
+            }
+        }
+    }
+}
+
+fn capture(command: &mut Command) -> Result<String> {
+    let output = command.output().with_context(|| format!("cannot run {command:?}"))?;
+    if !output.status.success() {
+        bail!("{command:?} failed: {}", String::from_utf8_lossy(&output.stderr).trim());
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
+}
+
+fn status(command: &mut Command) -> Result<()> {
+    let shown = format!("{command:?}");
+    let status = command.status().with_context(|| format!("cannot run {shown}"))?;
+    if !status.success() {
+        bail!("{shown} failed ({status})");
+    }
+    Ok(())
+}
+
+/// Where the build of `t` leaves its files.
+fn firmware_paths(t: &Target) -> (PathBuf, PathBuf, PathBuf) {
+    let target_dir = root().join("firmware").join("target");
+    let built = target_dir.join(t.mcu).join("avr-none").join("release").join("emr-firmware.elf");
+    let elf = target_dir.join(format!("emr-firmware-{}.elf", t.mcu));
+    let hex = target_dir.join(format!("emr-firmware-{}.hex", t.mcu));
+    (built, elf, hex)
+}
+
+fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
+    let dir = root().join("firmware");
+    let (built, elf, hex) = firmware_paths(t);
+    println!("firmware: building for {}", t.mcu);
+    status(
+        toolchain
+            .cargo(&dir)
+            .args(["build", "--release", "--no-default-features", "--features", t.feature])
+            .args(["--target-dir", &format!("target/{}", t.mcu)])
+            .env("RUSTFLAGS", format!("-C target-cpu={}", t.mcu)),
+    )?;
+    std::fs::copy(&built, &elf)
+        .with_context(|| format!("copy {} to {}", built.display(), elf.display()))?;
+    status(Command::new("avr-objcopy").args(["-O", "ihex", "-R", ".eeprom"]).arg(&elf).arg(&hex))?;
+    let sizes = section_sizes(&elf)?;
+    let flash = sizes.text + sizes.data;
+    let sram = sizes.data + sizes.bss;
+    println!();
+    println!("| MCU | flash (text + data) | static SRAM (data + bss) | stack left |");
+    println!("|---|---|---|---|");
+    println!(
+        "| {} | {} / {} B budget ({:.1} % of the {} KiB chip) | {} / {} B budget | {} B |",
+        t.mcu,
+        flash,
+        t.flash_budget,
+        100.0 * f64::from(flash) / f64::from(t.flash_size),
+        t.flash_size / 1024,
+        sram,
+        t.sram_budget,
+        t.sram_size.saturating_sub(sram),
+    );
+    println!();
+    println!("firmware: {} and {}", rel(&elf), rel(&hex));
+    if flash > t.flash_budget {
+        bail!("{}: flash {} B exceeds the budget of {} B", t.mcu, flash, t.flash_budget);
+    }
+    if sram > t.sram_budget {
+        bail!("{}: static SRAM {} B exceeds the budget of {} B", t.mcu, sram, t.sram_budget);
+    }
+    Ok(())
+}
+
+fn rel(path: &Path) -> String {
+    path.strip_prefix(root()).unwrap_or(path).display().to_string()
+}
+
+struct Sizes {
+    text: u32,
+    data: u32,
+    bss: u32,
+}
+
+/// Section sizes from `avr-size` (Berkeley format: text, data, bss, …).
+fn section_sizes(elf: &Path) -> Result<Sizes> {
+    let output = capture(Command::new("avr-size").arg(elf))?;
+    let line = output.lines().nth(1).context("avr-size printed no sizes")?;
+    let fields: Vec<u32> =
+        line.split_whitespace().take(3).map(str::parse).collect::<Result<_, _>>()?;
+    match fields[..] {
+        [text, data, bss] => Ok(Sizes { text, data, bss }),
+        _ => bail!("unexpected avr-size output: {line}"),
+    }
+}
+
+/// The `no_std` cores: every package under `crates/`.
+fn cores() -> Result<Vec<String>> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(root().join("crates"))? {
+        let manifest = entry?.path().join("Cargo.toml");
+        let text = std::fs::read_to_string(&manifest)
+            .with_context(|| format!("read {}", manifest.display()))?;
+        let name = text
+            .lines()
+            .find_map(|l| l.strip_prefix("name = \"").and_then(|r| r.strip_suffix('"')))
+            .with_context(|| format!("no package name in {}", manifest.display()))?;
+        names.push(name.to_string());
+    }
+    names.sort();
+    Ok(names)
+}
+
+fn avr_check(toolchain: &Toolchain) -> Result<()> {
+    let cores = cores()?;
+    for mcu in ["atmega328p", "atmega16"] {
+        println!("avr-check: {} for avr-none ({mcu})", cores.join(", "));
+        let mut command = toolchain.cargo(&root());
+        command
+            .args([
+                "check",
+                "--target",
+                "avr-none",
+                "-Zbuild-std=core",
+                "--target-dir",
+                "target/avr-check",
+            ])
+            .env("RUSTFLAGS", format!("-C target-cpu={mcu}"));
+        for core in &cores {
+            command.args(["-p", core]);
+        }
+        status(&mut command)?;
+    }
+    println!("avr-check: every core builds for avr-none");
+    Ok(())
+}
+
+fn flash(t: &Target, port: &str) -> Result<()> {
+    let (_, _, hex) = firmware_paths(t);
+    if !hex.exists() {
+        bail!("{} is missing: run `cargo xtask firmware --mcu {}` first", rel(&hex), t.mcu);
+    }
+    // The Arduino bootloader (optiboot) on the ATmega328P; an ISP programmer for the others.
+    let programmer = if t.mcu == "atmega328p" {
+        ["-c", "arduino", "-b", "115200"]
+    } else {
+        ["-c", "stk500v2", "-b", "115200"]
+    };
+    status(
+        Command::new("avrdude")
+            .args(["-p", t.avrdude_part])
+            .args(programmer)
+            .args(["-P", port, "-D", "-U"])
+            .arg(format!("flash:w:{}:i", hex.display())),
+    )
+}
+
+fn cargo_host(args: &[&str]) -> Command {
+    let mut command = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    command.current_dir(root()).args(args);
+    command
+}
+
+fn test_all() -> Result<()> {
+    let step = |name: &str| println!("\n=== {name} ===");
+    step("format");
+    status(&mut cargo_host(&["fmt", "--all", "--", "--check"]))?;
+    step("lints");
+    status(
+        cargo_host(&["clippy", "--workspace", "--all-targets", "--all-features"])
+            .env("RUSTFLAGS", "-D warnings"),
+    )?;
+    step("docs");
+    status(cargo_host(&["doc", "--workspace", "--no-deps"]).env("RUSTDOCFLAGS", "-D warnings"))?;
+    let toolchain = Toolchain::detect()?;
+    step("avr-check");
+    avr_check(&toolchain)?;
+    step("firmware");
+    for t in &TARGETS {
+        build_firmware(&toolchain, t)?;
+    }
+    step("tests (host and simulator)");
+    status(cargo_host(&["test", "--workspace", "--all-features"]).env("RUSTFLAGS", "-D warnings"))?;
+    println!("\nall steps passed");
+    Ok(())
+}
