@@ -72,49 +72,76 @@ pub struct SupportPoint {
     pub interval_ticks: u16,
 }
 
+/// Reads a table entry; out of range reads 0 rather than panicking.
+fn entry<const POINTS: usize>(values: &[u16; POINTS], index: usize) -> u16 {
+    values.get(index).copied().unwrap_or(0)
+}
+
+/// What the per-step walk needs of one segment of the table, from support point `i` to `i+1`.
+///
+/// The entry of the last support point holds only its `start` (`J`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+struct Segment {
+    /// `k_i`: ramp index where the segment starts, strictly increasing from 0.
+    start: u16,
+    /// `q = D / L` with `D = c_i − c_{i+1}` and `L = k_{i+1} − k_i`.
+    quotient: u16,
+    /// `r = D mod L`.
+    remainder: u16,
+    /// `L − r`: the accumulator wraps when it reaches this.
+    headroom: u16,
+}
+
 /// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
 ///
-/// `size_of::<Planner>()` is 116 bytes with the default 11 points (`8·POINTS + 28`), so two
-/// fit easily in the ATmega328P's 2 KB of SRAM. More points follow the curve more closely.
+/// `size_of::<Planner>()` is 117 bytes on AVR and 120 on the host with the default 11 points
+/// (`8·POINTS + 29`, rounded up to 4 on the host), so two fit easily in the ATmega328P's 2 KB of
+/// SRAM. More points follow the curve more closely (see the crate docs).
 ///
 /// # Units
 ///
 /// Positions in steps (`i32`, wrapping: a target must lie within `i32::MAX` steps of the
 /// position), intervals in timer ticks (`u16`), rates in steps per second.
+// `repr(C)` keeps the per-step fields first: AVR's `ldd`/`std` reach 63 bytes from a pointer.
+#[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Planner<const POINTS: usize = 11> {
-    /// `k_i`: ramp index of support point `i`, strictly increasing from 0.
-    steps: [u16; POINTS],
-    /// `c_i`: interval at `k_i`, non-increasing from `c_s` to `c_0`.
-    intervals: [u16; POINTS],
-    /// `(c_i − c_{i+1}) / (k_{i+1} − k_i)` of the segment starting at point `i`.
-    quotients: [u16; POINTS],
-    /// `(c_i − c_{i+1}) mod (k_{i+1} − k_i)`.
-    remainders: [u16; POINTS],
-    timer_hz: u32,
-    position: i32,
+    /// Steps left to the target in the current direction minus the ramp index: the planner
+    /// decelerates at `<= 0` and may accelerate at `>= 2`.
+    margin: i32,
     target: i32,
+    timer_hz: u32,
     /// The ramp index `j`.
     level: u16,
     /// The highest ramp index allowed by the speed limit.
     level_cap: u16,
-    /// Bresenham accumulator of the current segment, `0 .. length`.
+    /// Bresenham accumulator of the current segment, `0 .. L`.
     error: u16,
     /// `c(j)`.
     interval: u16,
     /// The interval of the last step returned, 0 when stopped.
     last_interval: u16,
-    /// Index of the last support point (`count − 1`).
-    last_point: u8,
+    /// `c_s`.
+    start_interval: u16,
+    /// `c_0`.
+    cruise_interval: u16,
     /// The segment holding `j`: `k_segment <= j < k_{segment+1}`, or the last point at `j = J`.
     segment: u8,
     direction: Direction,
+    /// Index of the last support point (`count − 1`).
+    last_point: u8,
+    segments: [Segment; POINTS],
 }
 
-/// Reads a table entry; the planner's invariants keep `index` in range, and out of range
-/// reads 0 rather than panicking.
-fn entry<const POINTS: usize>(values: &[u16; POINTS], index: usize) -> u16 {
-    values.get(index).copied().unwrap_or(0)
+impl Direction {
+    /// The other direction.
+    #[must_use]
+    pub fn reversed(self) -> Self {
+        match self {
+            Self::Forward => Self::Backward,
+            Self::Backward => Self::Forward,
+        }
+    }
 }
 
 impl<const POINTS: usize> Planner<POINTS> {
@@ -134,39 +161,65 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// # Cost
     ///
-    /// About `2·POINTS` evaluations of the profile, each a few `u64` multiplications and
-    /// divisions (see the crate docs for measured numbers). Not for an interrupt handler.
+    /// Some tens of evaluations of the profile with `u64` arithmetic (see the crate docs for
+    /// measured numbers). Not for an interrupt handler.
     pub fn try_new(params: Params) -> Result<Self, PlanError> {
         let table = build::<POINTS>(&params)?;
         let last_point = table.count.saturating_sub(1);
-        let mut quotients = [0; POINTS];
-        let mut remainders = [0; POINTS];
-        for index in 0..last_point {
+        let mut segments = [Segment::default(); POINTS];
+        for (index, segment) in segments.iter_mut().enumerate().take(table.count) {
             let next = index.wrapping_add(1);
-            let drop = entry(&table.intervals, index).saturating_sub(entry(&table.intervals, next));
-            let length = entry(&table.steps, next).saturating_sub(entry(&table.steps, index));
-            // The table's steps are strictly increasing, so `length >= 1`.
-            quotients[index] = drop.checked_div(length).unwrap_or(0);
-            remainders[index] = drop.checked_rem(length).unwrap_or(0);
+            segment.start = entry(&table.steps, index);
+            if next < table.count {
+                let drop =
+                    entry(&table.intervals, index).saturating_sub(entry(&table.intervals, next));
+                let length = entry(&table.steps, next).saturating_sub(segment.start);
+                // The table's steps are strictly increasing, so `length >= 1`.
+                segment.quotient = drop.checked_div(length).unwrap_or(0);
+                segment.remainder = drop.checked_rem(length).unwrap_or(0);
+                segment.headroom = length.wrapping_sub(segment.remainder);
+            }
         }
-        let top = entry(&table.steps, last_point);
         let start_interval = entry(&table.intervals, 0);
         Ok(Self {
-            steps: table.steps,
-            intervals: table.intervals,
-            quotients,
-            remainders,
-            timer_hz: params.timer_hz,
-            position: 0,
+            margin: 0,
             target: 0,
+            timer_hz: params.timer_hz,
             level: 0,
-            level_cap: top,
+            level_cap: entry(&table.steps, last_point),
             error: 0,
             interval: start_interval,
             last_interval: 0,
-            last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
+            start_interval,
+            cruise_interval: entry(&table.intervals, last_point),
             segment: 0,
             direction: Direction::Forward,
+            last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
+            segments,
+        })
+    }
+
+    fn segment_at(&self, index: usize) -> Segment {
+        self.segments.get(index).copied().unwrap_or_default()
+    }
+
+    /// `k_{i+1} − k_i`.
+    fn length(&self, index: usize) -> u16 {
+        self.segment_at(index.wrapping_add(1)).start.wrapping_sub(self.segment_at(index).start)
+    }
+
+    /// `c_i` of every support point, from `c_s` down, in the walk's exact arithmetic.
+    fn point_intervals(&self) -> impl Iterator<Item = u16> + '_ {
+        let count = usize::from(self.last_point).saturating_add(1);
+        (0..count).scan(u32::from(self.start_interval), move |interval, index| {
+            let current = u16::try_from(*interval).unwrap_or(u16::MAX);
+            let segment = self.segment_at(index);
+            // D = q·L + r <= c_s < 2^16.
+            let drop = u32::from(segment.quotient)
+                .wrapping_mul(u32::from(self.length(index)))
+                .wrapping_add(u32::from(segment.remainder));
+            *interval = interval.saturating_sub(drop);
+            Some(current)
         })
     }
 
@@ -182,82 +235,91 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Constant: 8/16/32-bit additions and comparisons only (see the crate docs for the
     /// measured AVR cycles).
     pub fn next_interval(&mut self) -> Option<Step> {
-        if self.level == 0 {
-            // At the start-stop rate the planner may start, stop or reverse.
-            let distance = self.target.wrapping_sub(self.position);
-            if distance == 0 {
-                self.last_interval = 0;
-                return None;
-            }
-            self.direction = if distance > 0 { Direction::Forward } else { Direction::Backward };
+        if self.level == 0 && self.margin <= 0 && !self.turn() {
+            self.last_interval = 0;
+            return None;
         }
-        let remaining = match self.direction {
-            Direction::Forward => self.target.wrapping_sub(self.position),
-            Direction::Backward => self.position.wrapping_sub(self.target),
-        };
-        let level = i32::from(self.level);
-        let interval = if self.level != 0 && (remaining <= level || self.level > self.level_cap) {
+        let interval = if self.level != 0 && (self.margin <= 0 || self.level > self.level_cap) {
+            // Steps left and ramp index both drop by one: the margin stays.
             self.step_down();
             self.interval
         } else {
             let interval = self.interval;
-            // Here `remaining > level >= 0`, so the difference cannot overflow.
-            if self.level < self.level_cap && remaining.wrapping_sub(level) >= 2 {
+            if self.margin >= 2 && self.level < self.level_cap {
                 self.step_up();
+                self.margin = self.margin.wrapping_sub(2);
+            } else {
+                self.margin = self.margin.wrapping_sub(1);
             }
             interval
-        };
-        self.position = match self.direction {
-            Direction::Forward => self.position.wrapping_add(1),
-            Direction::Backward => self.position.wrapping_sub(1),
         };
         self.last_interval = interval;
         Some(Step { interval_ticks: interval, direction: self.direction })
     }
 
+    /// At standstill with the target not ahead: reverse towards it, or report the stop.
+    #[inline(never)]
+    #[cold]
+    fn turn(&mut self) -> bool {
+        if self.margin == 0 {
+            return false;
+        }
+        self.margin = self.margin.wrapping_neg();
+        self.direction = self.direction.reversed();
+        true
+    }
+
+    /// Steps left to the target in the current direction (negative: it is behind).
+    fn remaining(&self) -> i32 {
+        self.margin.wrapping_add(i32::from(self.level))
+    }
+
+    fn set_remaining(&mut self, remaining: i32) {
+        self.margin = remaining.wrapping_sub(i32::from(self.level));
+    }
+
     /// `j → j + 1`; the caller guarantees `j < J`.
+    // Out of line: inlined, its registers would be saved on every step, cruising too.
+    #[inline(never)]
     fn step_up(&mut self) {
-        let segment = usize::from(self.segment);
-        let next = segment.wrapping_add(1);
-        let end = entry(&self.steps, next);
-        let length = end.wrapping_sub(entry(&self.steps, segment));
-        let remainder = entry(&self.remainders, segment);
-        self.interval = self.interval.wrapping_sub(entry(&self.quotients, segment));
-        // error + remainder >= length, written without overflowing u16.
-        let headroom = length.wrapping_sub(remainder);
-        if self.error >= headroom {
-            self.error = self.error.wrapping_sub(headroom);
+        let index = usize::from(self.segment);
+        let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) else {
+            return;
+        };
+        self.interval = self.interval.wrapping_sub(segment.quotient);
+        // error + r >= L, written without overflowing u16.
+        if self.error >= segment.headroom {
+            self.error = self.error.wrapping_sub(segment.headroom);
             self.interval = self.interval.wrapping_sub(1);
         } else {
-            self.error = self.error.wrapping_add(remainder);
+            self.error = self.error.wrapping_add(segment.remainder);
         }
         self.level = self.level.wrapping_add(1);
-        if self.level == end {
+        if self.level == next.start {
+            // The accumulator is back at 0 and the interval exactly c_{i+1}.
             self.segment = self.segment.wrapping_add(1);
             self.error = 0;
-            self.interval = entry(&self.intervals, next);
         }
     }
 
     /// `j → j − 1`; the caller guarantees `j > 0`.
+    #[inline(never)]
     fn step_down(&mut self) {
-        let mut segment = usize::from(self.segment);
-        if self.level == entry(&self.steps, segment) {
+        let mut index = usize::from(self.segment);
+        if self.level == self.segment_at(index).start {
             // On a support point: continue at the end of the previous segment, where the
-            // accumulator is 0 and the interval is this point's.
-            segment = segment.wrapping_sub(1);
+            // accumulator is 0.
+            index = index.wrapping_sub(1);
             self.segment = self.segment.wrapping_sub(1);
             self.error = 0;
         }
-        let length =
-            entry(&self.steps, segment.wrapping_add(1)).wrapping_sub(entry(&self.steps, segment));
-        let remainder = entry(&self.remainders, segment);
-        self.interval = self.interval.wrapping_add(entry(&self.quotients, segment));
-        if self.error < remainder {
-            self.error = self.error.wrapping_add(length.wrapping_sub(remainder));
+        let Some(segment) = self.segments.get(index) else { return };
+        self.interval = self.interval.wrapping_add(segment.quotient);
+        if self.error < segment.remainder {
+            self.error = self.error.wrapping_add(segment.headroom);
             self.interval = self.interval.wrapping_add(1);
         } else {
-            self.error = self.error.wrapping_sub(remainder);
+            self.error = self.error.wrapping_sub(segment.remainder);
         }
         self.level = self.level.wrapping_sub(1);
     }
@@ -269,23 +331,23 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// `c(j) = c_i − floor((c_i − c_{i+1})·(j − k_i) / (k_{i+1} − k_i))`, what the walk yields.
     fn seek(&mut self, level: u16) {
         let last = usize::from(self.last_point);
-        let level = level.min(entry(&self.steps, last));
-        let segment =
-            (0..=last).rev().find(|&index| entry(&self.steps, index) <= level).unwrap_or(0);
+        let level = level.min(self.segment_at(last).start);
+        let index = (0..=last).rev().find(|&i| self.segment_at(i).start <= level).unwrap_or(0);
+        let segment = self.segment_at(index);
         self.level = level;
-        self.segment = u8::try_from(segment).unwrap_or(0);
+        self.segment = u8::try_from(index).unwrap_or(0);
         self.error = 0;
-        self.interval = entry(&self.intervals, segment);
-        if segment == last {
+        let start_interval = self.point_intervals().nth(index).unwrap_or(self.start_interval);
+        self.interval = start_interval;
+        if index == last {
             return;
         }
-        let start = entry(&self.steps, segment);
-        let length = u32::from(entry(&self.steps, segment.wrapping_add(1)).wrapping_sub(start));
-        let offset = u32::from(level.wrapping_sub(start));
-        let progress = u32::from(entry(&self.remainders, segment)).wrapping_mul(offset);
+        let length = u32::from(self.length(index));
+        let offset = u32::from(level.wrapping_sub(segment.start));
+        let progress = u32::from(segment.remainder).wrapping_mul(offset);
         // offset < length <= u16::MAX, so progress < 2^32 and every result fits in u16.
         self.error = u16::try_from(progress.checked_rem(length).unwrap_or(0)).unwrap_or(0);
-        let whole = u32::from(entry(&self.quotients, segment))
+        let whole = u32::from(segment.quotient)
             .wrapping_mul(offset)
             .wrapping_add(progress.checked_div(length).unwrap_or(0));
         self.interval = self.interval.wrapping_sub(u16::try_from(whole).unwrap_or(0));
@@ -294,27 +356,30 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// The highest ramp index whose interval is at least `min_interval` (0 if none is).
     fn level_for_interval(&self, min_interval: u16) -> u16 {
         let last = usize::from(self.last_point);
-        if entry(&self.intervals, last) >= min_interval {
-            return entry(&self.steps, last);
+        if self.cruise_interval >= min_interval {
+            return self.segment_at(last).start;
         }
-        for index in (0..last).rev() {
-            let start = entry(&self.intervals, index);
-            if start < min_interval {
-                continue;
+        let mut found = 0;
+        for (index, interval) in self.point_intervals().enumerate().take(last) {
+            if interval < min_interval {
+                break;
             }
-            // c_i >= min > c_{i+1}: the largest offset o with floor(drop·o / L) <= c_i − min.
-            let next = index.wrapping_add(1);
-            let drop = u32::from(start.wrapping_sub(entry(&self.intervals, next)));
-            let length = entry(&self.steps, next).wrapping_sub(entry(&self.steps, index));
-            let margin = u32::from(start.wrapping_sub(min_interval));
-            // (margin + 1)·length <= 2^32 − 2^17 + 1: no overflow.
+            // c_i >= min: the largest offset o < L with floor(D·o / L) <= c_i − min.
+            let segment = self.segment_at(index);
+            let length = self.length(index);
+            let drop = u32::from(segment.quotient)
+                .wrapping_mul(u32::from(length))
+                .wrapping_add(u32::from(segment.remainder));
+            let margin = u32::from(interval.wrapping_sub(min_interval));
+            // (margin + 1)·L <= 2^32 − 2^17 + 1: no overflow.
             let bound = margin.wrapping_add(1).wrapping_mul(u32::from(length)).wrapping_sub(1);
-            let offset =
-                bound.checked_div(drop).unwrap_or(0).min(u32::from(length).saturating_sub(1));
-            let offset = u16::try_from(offset).unwrap_or(0);
-            return entry(&self.steps, index).wrapping_add(offset);
+            let offset = bound
+                .checked_div(drop)
+                .unwrap_or(u32::MAX)
+                .min(u32::from(length).saturating_sub(1));
+            found = segment.start.wrapping_add(u16::try_from(offset).unwrap_or(0));
         }
-        0
+        found
     }
 
     /// The interval of `rate_steps_per_s`, checked against the ramp's `c_0 ..= c_s`.
@@ -381,8 +446,14 @@ impl<const POINTS: usize> Planner<POINTS> {
         direction: Direction,
     ) -> Result<(), PlanError> {
         let interval = self.interval_for_rate(rate_steps_per_s)?;
+        let remaining = self.remaining();
         self.seek(self.level_for_interval(interval));
-        self.direction = direction;
+        if direction == self.direction {
+            self.set_remaining(remaining);
+        } else {
+            self.set_remaining(remaining.wrapping_neg());
+            self.direction = direction;
+        }
         self.last_interval = if self.level == 0 { 0 } else { self.interval };
         Ok(())
     }
@@ -393,7 +464,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// Steps; within `i32::MAX` of the current position.
     pub fn move_to(&mut self, target_steps: i32) {
-        self.target = target_steps;
+        self.move_by(target_steps.wrapping_sub(self.target));
     }
 
     /// Moves the target by `distance_steps` (relative to the current target, so successive
@@ -408,16 +479,20 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Wrapping, like the position.
     pub fn move_by(&mut self, distance_steps: i32) {
         self.target = self.target.wrapping_add(distance_steps);
+        self.margin = match self.direction {
+            Direction::Forward => self.margin.wrapping_add(distance_steps),
+            Direction::Backward => self.margin.wrapping_sub(distance_steps),
+        };
     }
 
     /// Stops as soon as the ramp allows: the target becomes the position where deceleration
     /// from the current speed ends.
     pub fn stop(&mut self) {
-        let braking = i32::from(self.level);
-        self.target = match self.direction {
-            Direction::Forward => self.position.wrapping_add(braking),
-            Direction::Backward => self.position.wrapping_sub(braking),
-        };
+        // Braking takes exactly `level` steps: make that the distance left, margin 0.
+        self.move_by(match self.direction {
+            Direction::Forward => self.margin.wrapping_neg(),
+            Direction::Backward => self.margin,
+        });
     }
 
     /// Renames the current position to `position_steps` (e.g. after homing); the target moves
@@ -427,8 +502,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// Steps.
     pub fn set_position(&mut self, position_steps: i32) {
-        let shift = position_steps.wrapping_sub(self.position);
-        self.position = position_steps;
+        let shift = position_steps.wrapping_sub(self.position_steps());
         self.target = self.target.wrapping_add(shift);
     }
 
@@ -439,7 +513,10 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Steps.
     #[must_use]
     pub fn position_steps(&self) -> i32 {
-        self.position
+        match self.direction {
+            Direction::Forward => self.target.wrapping_sub(self.remaining()),
+            Direction::Backward => self.target.wrapping_add(self.remaining()),
+        }
     }
 
     /// The target position.
@@ -456,7 +533,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// returns `None`.
     #[must_use]
     pub fn is_idle(&self) -> bool {
-        self.level == 0 && self.position == self.target
+        self.level == 0 && self.margin == 0
     }
 
     /// The interval of the last step returned, `None` before the first step and once stopped.
@@ -492,7 +569,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Steps.
     #[must_use]
     pub fn ramp_steps(&self) -> u16 {
-        entry(&self.steps, usize::from(self.last_point))
+        self.segment_at(usize::from(self.last_point)).start
     }
 
     /// `c_s = ceil(timer_hz / n_s)`, the interval at the start-stop rate.
@@ -502,7 +579,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Timer ticks.
     #[must_use]
     pub fn start_stop_interval_ticks(&self) -> u16 {
-        entry(&self.intervals, 0)
+        self.start_interval
     }
 
     /// `c_0 = ceil(timer_hz / n_0)`, the interval at the target rate (equal to
@@ -513,7 +590,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Timer ticks.
     #[must_use]
     pub fn cruise_interval_ticks(&self) -> u16 {
-        entry(&self.intervals, usize::from(self.last_point))
+        self.cruise_interval
     }
 
     /// The timer frequency the intervals count.
@@ -528,12 +605,10 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// The support points in use, from `(0, c_s)` to `(J, c_0)`.
     pub fn support_points(&self) -> impl Iterator<Item = SupportPoint> + '_ {
-        let count = usize::from(self.last_point).saturating_add(1);
-        self.steps
+        self.segments
             .iter()
-            .zip(self.intervals.iter())
-            .take(count)
-            .map(|(&step, &interval_ticks)| SupportPoint { step, interval_ticks })
+            .zip(self.point_intervals())
+            .map(|(segment, interval_ticks)| SupportPoint { step: segment.start, interval_ticks })
     }
 
     /// `c(j)` for a ramp index, as the walk computes it (`j` is clamped to `J`).

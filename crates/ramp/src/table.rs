@@ -5,7 +5,7 @@
 //! Each [`Profile`] is a rate curve `n(t)` over the ramp time, parameterised by `u ∈ [0, 1]`
 //! (Q16.16, `u = t / T`; for the exponential ramp `t = 5τ·u`). [`Shape::eval`] returns, for a
 //! `u`, the distance travelled `x(u)` (steps, Q24.8, from the closed-form integral of `n`) and
-//! the rate `n(u)` (steps per second, Q.8). A support point is `(k, c)` with `k = round(x)` and
+//! the rate `n(u)` (steps per second, Q.8). A support point is `(k, c)` with `k = floor(x)` and
 //! `c = ceil(timer_hz / n)`: the interval the planner uses at ramp step `k`.
 //!
 //! The points are placed adaptively: start with the two ends `(0, c_s)` and `(J, c_0)`, then
@@ -58,6 +58,17 @@ impl Shape {
                 Self::Exponential { target, delta, tau_ms: u64::from(tau_ms) }
             }
         })
+    }
+
+    /// The ramp duration `T` in seconds as a fraction `(numerator, denominator)`: `u = t / T`.
+    fn duration_s(self) -> (u64, u64) {
+        match self {
+            Self::Linear { delta, accel, .. } => (delta, accel),
+            Self::SCurve { delta, accel, .. } => (delta.saturating_mul(3), accel.saturating_mul(2)),
+            Self::Exponential { tau_ms, .. } => {
+                (tau_ms.saturating_mul(u64::from(EXP_HORIZON_TAU)), 1000)
+            }
+        }
     }
 
     /// `(x, n)` at `u`: distance in Q.8 steps and rate in Q.8 steps per second.
@@ -120,9 +131,10 @@ pub(crate) fn interval_ticks_ceil(timer_hz: u32, rate_q8: u64) -> Option<u64> {
     div_ceil(u64::from(timer_hz) << 8, rate_q8)
 }
 
-/// `round(x_q8 / 256)`, halves up.
-fn steps_round(x_q8: u64) -> u64 {
-    x_q8.saturating_add(128) >> 8
+/// `floor(x_q8 / 256)`: the point's rate, taken at `x ∈ [k, k + 1)`, stands for the interval
+/// from step `k` to step `k + 1` (midpoint rule when `x` is near `k + ½`).
+fn steps_floor(x_q8: u64) -> u64 {
+    x_q8 >> 8
 }
 
 /// A support point under construction.
@@ -137,6 +149,9 @@ struct Point {
 #[derive(Debug, Clone, Copy, Default)]
 struct Candidate {
     point: Point,
+    /// The bracket in time within which `point.step` stays the same.
+    low: u32,
+    high: u32,
     error_q16: u64,
 }
 
@@ -159,7 +174,7 @@ struct Builder {
 impl Builder {
     fn point(&self, u_q16: u32) -> Result<Point, PlanError> {
         let (x_q8, rate_q8) = self.curve.eval(u_q16).ok_or(PlanError::Overflow)?;
-        let step = u16::try_from(steps_round(x_q8)).map_err(|_| PlanError::RampTooLong)?;
+        let step = u16::try_from(steps_floor(x_q8)).map_err(|_| PlanError::RampTooLong)?;
         let interval = interval_ticks_ceil(self.timer_hz, rate_q8).ok_or(PlanError::Overflow)?;
         // The rate lies in n_s ..= n_0, so the interval in c_0 ..= c_s; clamp the rounding.
         let interval =
@@ -167,18 +182,62 @@ impl Builder {
         Ok(Point { u_q16, step, interval_ticks: u16::try_from(interval).unwrap_or(u16::MAX) })
     }
 
-    /// The split point of the segment `a..b`, bisecting in time until its step lies strictly
-    /// inside; its error is how far the chord `a–b` is from it, relative, or 0 within a tick.
-    fn candidate(&self, a: Point, b: Point) -> Result<Candidate, PlanError> {
-        if b.step.saturating_sub(a.step) < 2 {
-            return Ok(Candidate::default());
+    /// Moves `point` (whose step is `k`) in time to where the ramp has made `k + ½` steps, so
+    /// that its interval is the midpoint-rule estimate of the time from step `k` to `k + 1`.
+    ///
+    /// Three Newton iterations on `x(u) = k + ½` with `dx/du = n·T`, kept inside
+    /// `low ..= high` (the bracket in which the point's step is `k`).
+    fn refine(&self, point: Point, low: u32, high: u32) -> Result<Point, PlanError> {
+        let (duration_numerator, duration_denominator) = self.curve.duration_s();
+        let target_q8 = (i64::from(point.step) << 8).wrapping_add(128);
+        let mut u_q16 = point.u_q16;
+        for _ in 0..3 {
+            let (x_q8, rate_q8) = self.curve.eval(u_q16).ok_or(PlanError::Overflow)?;
+            let x_q8 = i64::try_from(x_q8).map_err(|_| PlanError::Overflow)?;
+            // |x − target| is below one step after the bisection; clamp for safety.
+            let miss_q8 = target_q8.saturating_sub(x_q8).clamp(-1024, 1024);
+            // du = Δx / (n·T), in Q16: Δx_q8 · 2^16 · T_den / (n_q8 · T_num).
+            let numerator = signed_mul(miss_q8 << 16, duration_denominator);
+            let denominator = rate_q8.checked_mul(duration_numerator);
+            let (Some(numerator), Some(denominator)) = (numerator, denominator) else { break };
+            let denominator = i64::try_from(denominator).map_err(|_| PlanError::Overflow)?;
+            let change = numerator.checked_div(denominator).unwrap_or(0);
+            let moved =
+                i64::from(u_q16).saturating_add(change).clamp(i64::from(low), i64::from(high));
+            u_q16 = u32::try_from(moved).unwrap_or(u_q16);
         }
+        let refined = self.point(u_q16)?;
+        Ok(Point { step: point.step, ..refined })
+    }
+
+    /// The split point of the segment `a..b`: of the probes at ¼, ½ and ¾ of its time span
+    /// (each bisected further in time until its step lies strictly inside), the one where the
+    /// chord `a–b` is furthest from the curve, relatively; error 0 within a tick.
+    fn candidate(&self, a: Point, b: Point) -> Result<Candidate, PlanError> {
+        let mut best = Candidate::default();
+        if b.step.saturating_sub(a.step) < 2 {
+            return Ok(best);
+        }
+        // b.u > a.u, both <= 2^16: the quarter points cannot overflow.
+        let span = b.u_q16.wrapping_sub(a.u_q16);
+        for quarter in 1..=3 {
+            let first = a.u_q16.wrapping_add((span >> 2).wrapping_mul(quarter));
+            if let Some(candidate) = self.probe(a, b, first)? {
+                if candidate.error_q16 > best.error_q16 {
+                    best = candidate;
+                }
+            }
+        }
+        Ok(best)
+    }
+
+    /// Bisects in time from `first` until the point's step lies strictly between `a` and `b`.
+    fn probe(&self, a: Point, b: Point, first: u32) -> Result<Option<Candidate>, PlanError> {
         let (mut low, mut high) = (a.u_q16, b.u_q16);
+        let mut middle = first;
         loop {
-            // low < high <= 2^16: no overflow.
-            let middle = low.wrapping_add(high) >> 1;
-            if middle == low {
-                return Ok(Candidate::default());
+            if middle <= low || middle >= high {
+                return Ok(None);
             }
             let point = self.point(middle)?;
             if point.step <= a.step {
@@ -186,10 +245,18 @@ impl Builder {
             } else if point.step >= b.step {
                 high = middle;
             } else {
-                return Ok(Candidate { point, error_q16: chord_error_q16(a, b, point) });
+                let error_q16 = chord_error_q16(a, b, point);
+                return Ok(Some(Candidate { point, low, high, error_q16 }));
             }
+            // low < high <= 2^16: no overflow.
+            middle = low.wrapping_add(high) >> 1;
         }
     }
+}
+
+/// `value · factor` for a signed value and an unsigned factor, `None` on overflow.
+fn signed_mul(value: i64, factor: u64) -> Option<i64> {
+    value.checked_mul(i64::try_from(factor).ok()?)
 }
 
 /// The planner's interval at `point.step` on the chord `a–b`, compared with the curve.
@@ -268,7 +335,7 @@ pub(crate) fn build<const N: usize>(params: &Params) -> Result<Table<N>, PlanErr
         let inserted = worst.wrapping_add(1);
         points.copy_within(inserted..count, inserted.wrapping_add(1));
         candidates.copy_within(inserted..count, inserted.wrapping_add(1));
-        points[inserted] = candidate.point;
+        points[inserted] = builder.refine(candidate.point, candidate.low, candidate.high)?;
         count = count.wrapping_add(1);
         candidates[worst] = builder.candidate(points[worst], points[inserted])?;
         candidates[inserted] =
@@ -312,7 +379,7 @@ mod tests {
             Shape::from_params(&params(Profile::SCurve { accel_steps_per_s2: 4000 })).unwrap();
         let (x_q8, rate_q8) = curve.eval(UNIT_Q16).unwrap();
         // T = 1.5·1800/4000 = 0.675 s; x = T·(n_s + Δ/2) = 0.675 · 1100 = 742.5 steps.
-        assert_eq!(steps_round(x_q8), 743);
+        assert_eq!(steps_floor(x_q8), 742);
         assert_eq!(rate_q8, 2000 << 8);
     }
 
