@@ -4,6 +4,9 @@
 //! The networks run through `emr_mlp`'s fixed-point forward pass, as on the module. The host
 //! numbers only rank the methods; the AVR cycle counts come from the simulator.
 
+// Reason: a failed set-up has nothing to measure; stopping with its message is the right end.
+#![allow(clippy::unwrap_used)]
+
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -17,11 +20,14 @@ use emr_mlp::SliceWeights;
 fn conversion(c: &mut Criterion) {
     let model = SensorModel::Gp2y0a21yk0f;
     let set = TrainingSet::new(&model, AdcKind::Avr10Bit5V);
-    let scalar = trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default()).unwrap().network;
+    let scalar = trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default())
+        .unwrap()
+        .network;
     let seed_options = TrainOptions { max_epochs: 40, patience: 10, ..TrainOptions::default() };
     let seed = trainer::train(NetKind::Seed, &set, model.id(), &seed_options).unwrap().network;
     // The seed's rejected alternative: one byte (cm) per code.
-    let table: Vec<u8> = set.samples.iter().map(|s| u8::try_from(s.class(1.0)).unwrap_or(0)).collect();
+    let table: Vec<u8> =
+        set.samples.iter().map(|s| u8::try_from(s.class(1.0)).unwrap_or(0)).collect();
     // d = a·V^b, least squares in log–log over the in-range codes.
     let (mut sx, mut sy, mut sxx, mut sxy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for s in set.in_range() {
@@ -37,15 +43,27 @@ fn conversion(c: &mut Criterion) {
     let scalar_weights = SliceWeights::new(&scalar.weights);
     group.bench_function("scalar network", |bench| {
         bench.iter(|| {
-            codes.iter().map(|&code| scalar.header.network.forward(&scalar_weights, black_box(code))).filter(|o| o.distance_mm().is_some()).count()
+            codes
+                .iter()
+                .map(|&code| scalar.header.network.forward(&scalar_weights, black_box(code)))
+                .filter(|o| o.distance_mm().is_some())
+                .count()
         });
     });
     let seed_weights = SliceWeights::new(&seed.weights);
     group.bench_function("seed network", |bench| {
-        bench.iter(|| codes.iter().map(|&code| seed.header.network.forward(&seed_weights, black_box(code))).filter(|o| o.distance_mm().is_some()).count());
+        bench.iter(|| {
+            codes
+                .iter()
+                .map(|&code| seed.header.network.forward(&seed_weights, black_box(code)))
+                .filter(|o| o.distance_mm().is_some())
+                .count()
+        });
     });
     group.bench_function("1 KiB lookup table", |bench| {
-        bench.iter(|| codes.iter().map(|&code| u32::from(table[usize::from(black_box(code))])).sum::<u32>());
+        bench.iter(|| {
+            codes.iter().map(|&code| u32::from(table[usize::from(black_box(code))])).sum::<u32>()
+        });
     });
     group.bench_function("power formula a*v.powf(b)", |bench| {
         bench.iter(|| {

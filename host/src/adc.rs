@@ -25,7 +25,8 @@ pub enum AdcKind {
 
 impl AdcKind {
     /// Every kind, in id order.
-    pub const ALL: [Self; 4] = [Self::Avr10Bit5V, Self::Avr10Bit3V3, Self::Avr10Bit2V56, Self::Pcf8591_8Bit5V];
+    pub const ALL: [Self; 4] =
+        [Self::Avr10Bit5V, Self::Avr10Bit3V3, Self::Avr10Bit2V56, Self::Pcf8591_8Bit5V];
 
     /// The id stored in network images ([`emr_eeprom::adc_kind`]).
     #[must_use]

@@ -103,21 +103,31 @@ pub enum CsvError {
 ///
 /// # Errors
 /// [`CsvError`] naming the line and the reason.
-pub fn read_file(path: &Path, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -> Result<Vec<Measurement>, CsvError> {
+pub fn read_file(
+    path: &Path,
+    unit: ReadingUnit,
+    adc: AdcKind,
+    model: Option<&str>,
+) -> Result<Vec<Measurement>, CsvError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| CsvError::Io { path: path.display().to_string(), message: e.to_string() })?;
     parse(&text, unit, adc, model)
 }
 
 fn split(line: &str) -> Vec<&str> {
-    line.split(|c: char| c == ',' || c == ';' || c == '\t' || c == ' ').map(str::trim).filter(|f| !f.is_empty()).collect()
+    line.split([',', ';', '\t', ' ']).map(str::trim).filter(|f| !f.is_empty()).collect()
 }
 
 /// Parses calibration text (see the [module](self) documentation).
 ///
 /// # Errors
 /// [`CsvError`] naming the line and the reason.
-pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -> Result<Vec<Measurement>, CsvError> {
+pub fn parse(
+    text: &str,
+    unit: ReadingUnit,
+    adc: AdcKind,
+    model: Option<&str>,
+) -> Result<Vec<Measurement>, CsvError> {
     let mut distance_column = 0;
     let mut reading_column = 1;
     let mut header_unit = None;
@@ -132,24 +142,42 @@ pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -
             continue;
         }
         let fields = split(line);
-        if !seen_data && raw.is_empty() && header_unit.is_none() && fields.iter().any(|f| f.parse::<f64>().is_err()) {
+        if !seen_data
+            && raw.is_empty()
+            && header_unit.is_none()
+            && fields.iter().any(|f| f.parse::<f64>().is_err())
+        {
             // A header line.
             let names: Vec<String> = fields.iter().map(|f| f.to_ascii_lowercase()).collect();
             distance_column = names
                 .iter()
                 .position(|n| n.contains("cm") || n.starts_with("dist"))
-                .ok_or_else(|| CsvError::Header { line: line_number, header: line.to_owned(), missing: "distance" })?;
-            let reading = names.iter().enumerate().filter(|(i, _)| *i != distance_column).find_map(|(i, n)| {
-                if n.contains("adc") || n.contains("code") {
-                    Some((i, ReadingUnit::Codes))
-                } else if n == "v" || n == "volts" || n == "voltage" || n.contains("vout") || n.contains("_v") {
-                    Some((i, ReadingUnit::Volts))
-                } else {
-                    None
-                }
-            });
-            let (column, found_unit) =
-                reading.ok_or_else(|| CsvError::Header { line: line_number, header: line.to_owned(), missing: "reading" })?;
+                .ok_or_else(|| CsvError::Header {
+                    line: line_number,
+                    header: line.to_owned(),
+                    missing: "distance",
+                })?;
+            let reading = names.iter().enumerate().filter(|(i, _)| *i != distance_column).find_map(
+                |(i, n)| {
+                    if n.contains("adc") || n.contains("code") {
+                        Some((i, ReadingUnit::Codes))
+                    } else if n == "v"
+                        || n == "volts"
+                        || n == "voltage"
+                        || n.contains("vout")
+                        || n.contains("_v")
+                    {
+                        Some((i, ReadingUnit::Volts))
+                    } else {
+                        None
+                    }
+                },
+            );
+            let (column, found_unit) = reading.ok_or_else(|| CsvError::Header {
+                line: line_number,
+                header: line.to_owned(),
+                missing: "reading",
+            })?;
             reading_column = column;
             header_unit = Some(found_unit);
             model_column = names.iter().position(|n| n == "model");
@@ -158,7 +186,10 @@ pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -
         }
         seen_data = true;
         if let (Some(column), Some(wanted)) = (model_column, model) {
-            let matches = fields.get(column).is_some_and(|m| m.eq_ignore_ascii_case(wanted) || m.to_ascii_uppercase().starts_with(&wanted.to_ascii_uppercase()));
+            let matches = fields.get(column).is_some_and(|m| {
+                m.eq_ignore_ascii_case(wanted)
+                    || m.to_ascii_uppercase().starts_with(&wanted.to_ascii_uppercase())
+            });
             if !matches {
                 continue;
             }
@@ -170,22 +201,36 @@ pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -
         }
         let needed = distance_column.max(reading_column) + 1;
         if fields.len() < needed {
-            return Err(CsvError::MissingField { line: line_number, expected: needed, found: fields.len() });
+            return Err(CsvError::MissingField {
+                line: line_number,
+                expected: needed,
+                found: fields.len(),
+            });
         }
-        let number = |column: usize, role: &'static str| -> Result<f64, CsvError> {
-            let text = fields[column];
-            text.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| CsvError::NotANumber { line: line_number, column: role, text: text.to_owned() })
-        };
+        let number =
+            |column: usize, role: &'static str| -> Result<f64, CsvError> {
+                let text = fields[column];
+                text.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                    CsvError::NotANumber { line: line_number, column: role, text: text.to_owned() }
+                })
+            };
         let distance = number(distance_column, "distance")?;
         let reading = number(reading_column, "reading")?;
         if distance < 0.0 {
-            return Err(CsvError::OutOfRange { line: line_number, column: "distance", value: distance, why: "negative" });
+            return Err(CsvError::OutOfRange {
+                line: line_number,
+                column: "distance",
+                value: distance,
+                why: "negative",
+            });
         }
         if reading < 0.0 {
-            return Err(CsvError::OutOfRange { line: line_number, column: "reading", value: reading, why: "negative" });
+            return Err(CsvError::OutOfRange {
+                line: line_number,
+                column: "reading",
+                value: reading,
+                why: "negative",
+            });
         }
         raw.push((line_number, distance, reading));
     }
@@ -195,7 +240,11 @@ pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -
     let unit = match (unit, header_unit) {
         (ReadingUnit::Auto, Some(found)) => found,
         (ReadingUnit::Auto, None) => {
-            if raw.iter().any(|r| r.2 > 5.5) { ReadingUnit::Codes } else { ReadingUnit::Volts }
+            if raw.iter().any(|r| r.2 > 5.5) {
+                ReadingUnit::Codes
+            } else {
+                ReadingUnit::Volts
+            }
         }
         (explicit, _) => explicit,
     };
@@ -215,7 +264,12 @@ pub fn parse(text: &str, unit: ReadingUnit, adc: AdcKind, model: Option<&str>) -
                 }
                 ReadingUnit::Volts | ReadingUnit::Auto => {
                     if reading > adc.reference_volts().max(5.5) {
-                        return Err(CsvError::OutOfRange { line, column: "reading", value: reading, why: "above 5.5 V" });
+                        return Err(CsvError::OutOfRange {
+                            line,
+                            column: "reading",
+                            value: reading,
+                            why: "above 5.5 V",
+                        });
                     }
                     reading
                 }
@@ -233,10 +287,13 @@ mod tests {
     fn parse_should_read_a_headerless_volts_file() {
         let text = "# GP2D12, bench 3\n10, 2.45\n\n20,1.38 # note\n";
         let rows = parse(text, ReadingUnit::Auto, AdcKind::Avr10Bit5V, None).unwrap();
-        assert_eq!(rows, vec![
-            Measurement { distance_cm: 10.0, volts: 2.45 },
-            Measurement { distance_cm: 20.0, volts: 1.38 }
-        ]);
+        assert_eq!(
+            rows,
+            vec![
+                Measurement { distance_cm: 10.0, volts: 2.45 },
+                Measurement { distance_cm: 20.0, volts: 1.38 }
+            ]
+        );
     }
 
     #[test]
@@ -263,7 +320,8 @@ mod tests {
     #[test]
     fn parse_should_filter_the_shared_tables_by_model() {
         let text = include_str!("../data/sharp/consolidated_typical_white90.csv");
-        let rows = parse(text, ReadingUnit::Auto, AdcKind::Avr10Bit5V, Some("GP2Y0A21YK0F")).unwrap();
+        let rows =
+            parse(text, ReadingUnit::Auto, AdcKind::Avr10Bit5V, Some("GP2Y0A21YK0F")).unwrap();
         assert_eq!(rows.len(), 14);
         assert_eq!(rows[0], Measurement { distance_cm: 5.0, volts: 3.09 });
     }

@@ -92,9 +92,12 @@ impl Transfer for Fit {
 /// The falling-branch points sorted by distance.
 #[must_use]
 pub fn falling_branch(points: &[Measurement]) -> Vec<Measurement> {
-    let mut sorted: Vec<Measurement> = points.iter().copied().filter(|p| p.distance_cm > 0.0).collect();
+    let mut sorted: Vec<Measurement> =
+        points.iter().copied().filter(|p| p.distance_cm > 0.0).collect();
     sorted.sort_by(|a, b| a.distance_cm.total_cmp(&b.distance_cm));
-    let Some(peak) = sorted.iter().enumerate().max_by(|a, b| a.1.volts.total_cmp(&b.1.volts)).map(|(i, _)| i) else {
+    let Some(peak) =
+        sorted.iter().enumerate().max_by(|a, b| a.1.volts.total_cmp(&b.1.volts)).map(|(i, _)| i)
+    else {
         return sorted;
     };
     sorted.split_off(peak)
@@ -114,7 +117,10 @@ fn stats(fit: &mut Fit, points: &[Measurement]) {
 ///
 /// # Errors
 /// [`FitError`] for too few points or singular subsets.
-pub fn fit_seed_series(points: &[Measurement], rated_range_cm: (f64, f64)) -> Result<Fit, FitError> {
+pub fn fit_seed_series(
+    points: &[Measurement],
+    rated_range_cm: (f64, f64),
+) -> Result<Fit, FitError> {
     let branch = falling_branch(points);
     let n = branch.len();
     if n < 3 {
@@ -125,12 +131,14 @@ pub fn fit_seed_series(points: &[Measurement], rated_range_cm: (f64, f64)) -> Re
     let span = n - subsets; // the last index of subset 0
     let mut sum = vec![0.0; degree + 1];
     for s in 0..subsets {
-        let indices: Vec<usize> = (0..=degree).map(|j| (j * span + degree / 2) / degree + s).collect();
+        let indices: Vec<usize> =
+            (0..=degree).map(|j| (j * span + degree / 2) / degree + s).collect();
         let mut system: Vec<Vec<f64>> = indices
             .iter()
             .map(|&i| {
                 let v = branch[i].volts;
-                let mut row: Vec<f64> = (0..=degree).map(|k| v.powi(i32::try_from(k).unwrap_or(0))).collect();
+                let mut row: Vec<f64> =
+                    (0..=degree).map(|k| v.powi(i32::try_from(k).unwrap_or(0))).collect();
                 row.push(1.0 / branch[i].distance_cm);
                 row
             })
@@ -233,19 +241,22 @@ pub fn fit_all(points: &[Measurement], rated_range_cm: (f64, f64)) -> Result<Vec
     Ok(vec![fit_seed_series(points, rated_range_cm)?, fit_inverse(points, rated_range_cm)?])
 }
 
-/// Gaussian elimination with partial pivoting on an augmented square system.
-fn gauss(a: &mut [Vec<f64>]) -> Option<Vec<f64>> {
+/// Gaussian elimination with partial pivoting on an augmented square system (`p` rows of
+/// `p + 1`); `None` if singular.
+pub(crate) fn gauss(a: &mut [Vec<f64>]) -> Option<Vec<f64>> {
     let p = a.len();
     for column in 0..p {
-        let pivot = (column..p).max_by(|&i, &j| a[i][column].abs().total_cmp(&a[j][column].abs()))?;
+        let pivot =
+            (column..p).max_by(|&i, &j| a[i][column].abs().total_cmp(&a[j][column].abs()))?;
         if a[pivot][column].abs() < 1e-300 {
             return None;
         }
         a.swap(column, pivot);
-        for row in column + 1..p {
-            let factor = a[row][column] / a[column][column];
-            for k in column..=p {
-                a[row][k] -= factor * a[column][k];
+        let pivot_row = a[column].clone();
+        for row in a.iter_mut().skip(column + 1) {
+            let factor = row[column] / pivot_row[column];
+            for (target, source) in row[column..].iter_mut().zip(&pivot_row[column..]) {
+                *target -= factor * source;
             }
         }
     }
@@ -295,7 +306,10 @@ mod tests {
 
     #[test]
     fn fits_should_refuse_too_few_points() {
-        let points = [Measurement { distance_cm: 10.0, volts: 2.0 }, Measurement { distance_cm: 20.0, volts: 1.0 }];
+        let points = [
+            Measurement { distance_cm: 10.0, volts: 2.0 },
+            Measurement { distance_cm: 20.0, volts: 1.0 },
+        ];
         assert_eq!(fit_inverse(&points, (10.0, 80.0)), Err(FitError::TooFewPoints(2)));
     }
 }

@@ -6,7 +6,7 @@
 //! commit protocol the module uses ([`emr_eeprom::upload_image`]), so that the simulator and
 //! `emr upload` start from an image the firmware accepts.
 
-use emr_eeprom::{layout, NetworkImage, RamEeprom, StartupVariables, UploadError};
+use emr_eeprom::{NetworkImage, RamEeprom, StartupVariables, UploadError, layout};
 
 /// One network and the sensor inputs (1 ..= 32) that use it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -46,7 +46,10 @@ fn upload_error(index: usize, error: &UploadError<emr_eeprom::RamError>) -> Buil
 ///
 /// # Errors
 /// [`BuildError`] for too many networks, a bad input, or an invalid image.
-pub fn build_eeprom(banks: &[BankAssignment], startup: Option<&StartupVariables>) -> Result<Vec<u8>, BuildError> {
+pub fn build_eeprom(
+    banks: &[BankAssignment],
+    startup: Option<&StartupVariables>,
+) -> Result<Vec<u8>, BuildError> {
     if banks.len() > usize::from(layout::BANK_COUNT) {
         return Err(BuildError::TooManyBanks(banks.len()));
     }
@@ -57,9 +60,13 @@ pub fn build_eeprom(banks: &[BankAssignment], startup: Option<&StartupVariables>
         NetworkImage::new_checked(&bank.image[..])
             .map_err(|e| BuildError::Image { index, message: e.to_string() })?;
         let bank_id = u8::try_from(index).map_err(|_| BuildError::TooManyBanks(banks.len()))?;
-        emr_eeprom::upload_image(&mut eeprom, bank_id, &bank.image).map_err(|e| upload_error(index, &e))?;
+        emr_eeprom::upload_image(&mut eeprom, bank_id, &bank.image)
+            .map_err(|e| upload_error(index, &e))?;
         for &input in &bank.inputs {
-            let slot = usize::from(input).checked_sub(1).filter(|&s| s < slots.len()).ok_or(BuildError::BadInput(input))?;
+            let slot = usize::from(input)
+                .checked_sub(1)
+                .filter(|&s| s < slots.len())
+                .ok_or(BuildError::BadInput(input))?;
             if slots[slot] != emr_eeprom::directory::NO_BANK {
                 return Err(BuildError::BadInput(input));
             }
@@ -84,9 +91,17 @@ mod tests {
     fn build_eeprom_should_serve_each_input_its_network() {
         let set = TrainingSet::new(&SensorModel::Gp2y0a41sk0f, AdcKind::Avr10Bit5V);
         let options = TrainOptions { max_epochs: 200, ..TrainOptions::default() };
-        let outcome = trainer::train(emr_eeprom::NetKind::Scalar, &set, SensorModel::Gp2y0a41sk0f.id(), &options).unwrap();
+        let outcome = trainer::train(
+            emr_eeprom::NetKind::Scalar,
+            &set,
+            SensorModel::Gp2y0a41sk0f.id(),
+            &options,
+        )
+        .unwrap();
         let image = outcome.network.image().unwrap();
-        let memory = build_eeprom(&[BankAssignment { image: image.clone(), inputs: vec![1, 5] }], None).unwrap();
+        let memory =
+            build_eeprom(&[BankAssignment { image: image.clone(), inputs: vec![1, 5] }], None)
+                .unwrap();
         assert_eq!(memory.len(), 32_768);
         let mut copy = memory.clone();
         let mut eeprom = RamEeprom::new(&mut copy);
@@ -98,6 +113,9 @@ mod tests {
         }
         assert!(emr_eeprom::load_image(&mut eeprom, 2, &mut buffer).is_err());
         assert!(emr_eeprom::read_startup(&mut eeprom).unwrap().is_some());
-        assert_eq!(build_eeprom(&[BankAssignment { image, inputs: vec![33] }], None), Err(BuildError::BadInput(33)));
+        assert_eq!(
+            build_eeprom(&[BankAssignment { image, inputs: vec![33] }], None),
+            Err(BuildError::BadInput(33))
+        );
     }
 }

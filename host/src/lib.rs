@@ -17,6 +17,7 @@
 
 pub mod adc;
 pub mod calibration;
+pub mod client;
 pub mod fit;
 pub mod image;
 pub mod plot;

@@ -163,8 +163,13 @@ fn measurements(
 ) -> Result<(Vec<calibration::Measurement>, (f64, f64))> {
     match (csv, model) {
         (Some(path), model) => {
-            let rows = calibration::read_file(path, reading_unit(reading), adc, model.map(SensorModel::name))
-                .with_context(|| format!("reading {}", path.display()))?;
+            let rows = calibration::read_file(
+                path,
+                reading_unit(reading),
+                adc,
+                model.map(SensorModel::name),
+            )
+            .with_context(|| format!("reading {}", path.display()))?;
             let range = model.map_or_else(
                 || {
                     let branch = fit::falling_branch(&rows);
@@ -215,9 +220,11 @@ fn fit(args: &FitArgs) -> Result<()> {
 fn train(args: &TrainArgs) -> Result<()> {
     let set = match &args.csv {
         Some(_) => {
-            let (rows, range) = measurements(args.csv.as_ref(), Some(args.model), args.adc, args.reading)?;
+            let (rows, range) =
+                measurements(args.csv.as_ref(), Some(args.model), args.adc, args.reading)?;
             let fits = fit::fit_all(&rows, range)?;
-            let best: Fit = fits.into_iter().min_by(|a, b| a.rms_cm.total_cmp(&b.rms_cm)).context("no fit")?;
+            let best: Fit =
+                fits.into_iter().min_by(|a, b| a.rms_cm.total_cmp(&b.rms_cm)).context("no fit")?;
             eprintln!("training data from the {:?} fit (RMS {:.3} cm)", best.method, best.rms_cm);
             TrainingSet::new(&best, args.adc)
         }
@@ -227,7 +234,12 @@ fn train(args: &TrainArgs) -> Result<()> {
         Net::Seed => emr_eeprom::NetKind::Seed,
         Net::Scalar => emr_eeprom::NetKind::Scalar,
     };
-    let options = TrainOptions { seed: args.seed, max_epochs: args.epochs, progress: true, ..TrainOptions::default() };
+    let options = TrainOptions {
+        seed: args.seed,
+        max_epochs: args.epochs,
+        progress: true,
+        ..TrainOptions::default()
+    };
     let outcome = trainer::train(kind, &set, args.model.id(), &options)?;
     let image = outcome.network.image()?;
     std::fs::write(&args.out, &image).with_context(|| format!("writing {}", args.out.display()))?;
@@ -235,7 +247,8 @@ fn train(args: &TrainArgs) -> Result<()> {
     std::fs::write(&args.report, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", args.report.display()))?;
     if let Some(dir) = &args.plots {
-        emr_host::plot::plot_training(dir, &outcome.evaluation).with_context(|| format!("plotting into {}", dir.display()))?;
+        emr_host::plot::plot_training(dir, &outcome.evaluation)
+            .with_context(|| format!("plotting into {}", dir.display()))?;
     }
     println!(
         "{} {}: {} of {} codes exact, max {:.3} cm, RMS {:.3} cm, {} weight bytes, {:.2} s",
@@ -254,7 +267,8 @@ fn train(args: &TrainArgs) -> Result<()> {
 fn eeprom(args: &EepromArgs) -> Result<()> {
     let mut banks = Vec::new();
     for spec in &args.images {
-        let (file, inputs) = spec.split_once('=').context("expected FILE=INPUTS, e.g. a21.img=1,2")?;
+        let (file, inputs) =
+            spec.split_once('=').context("expected FILE=INPUTS, e.g. a21.img=1,2")?;
         let inputs = inputs
             .split(',')
             .map(|i| i.trim().parse::<u8>().with_context(|| format!("bad sensor input {i:?}")))

@@ -70,7 +70,12 @@ impl Canvas {
 ///
 /// # Errors
 /// The file or the encoder's error.
-pub fn plot(path: &Path, series: &[Series<'_>], x: (f64, f64), y: (f64, f64)) -> std::io::Result<()> {
+pub fn plot(
+    path: &Path,
+    series: &[Series<'_>],
+    x: (f64, f64),
+    y: (f64, f64),
+) -> std::io::Result<()> {
     let mut canvas = Canvas::new();
     let (left, top) = (i64::from(MARGIN), i64::from(MARGIN));
     let (right, bottom) = (i64::from(WIDTH - MARGIN), i64::from(HEIGHT - MARGIN));
@@ -138,10 +143,18 @@ pub fn plot_training(dir: &Path, evaluation: &Evaluation) -> std::io::Result<()>
     let top = ideal.iter().chain(&network).flatten().map(|p| p.1).fold(1.0_f64, f64::max) * 1.05;
     plot(
         &dir.join("curve.png"),
-        &[Series { points: &ideal, rgb: [40, 80, 220] }, Series { points: &network, rgb: [220, 40, 40] }],
+        &[
+            Series { points: &ideal, rgb: [40, 80, 220] },
+            Series { points: &network, rgb: [220, 40, 40] },
+        ],
         (0.0, codes),
         (0.0, top),
     )?;
     let limit = evaluation.max_abs_cm.max(2.0) * 1.1;
-    plot(&dir.join("error.png"), &[Series { points: &error, rgb: [220, 40, 40] }], (0.0, codes), (-limit, limit))
+    plot(
+        &dir.join("error.png"),
+        &[Series { points: &error, rgb: [220, 40, 40] }],
+        (0.0, codes),
+        (-limit, limit),
+    )
 }

@@ -50,7 +50,8 @@ impl Report {
         let network = &outcome.network.header.network;
         let mut topology = vec![network.layers().first().map_or(0, emr_mlp::Layer::inputs)];
         topology.extend(network.layers().iter().map(emr_mlp::Layer::outputs));
-        let adc = crate::adc::AdcKind::from_id(outcome.network.header.adc_kind).map_or("unknown", |a| a.name());
+        let adc = crate::adc::AdcKind::from_id(outcome.network.header.adc_kind)
+            .map_or("unknown", |a| a.name());
         let net = match outcome.network.kind() {
             emr_eeprom::NetKind::Seed => "seed",
             emr_eeprom::NetKind::Scalar => "scalar",

@@ -2,6 +2,9 @@
 //! pass: accuracy of the scalar network on every model, the weight budget, and reproducible
 //! bytes for a fixed seed.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used)]
+
 use emr_eeprom::{NetKind, NetworkImage};
 use emr_host::adc::AdcKind;
 use emr_host::sensor::SensorModel;
@@ -12,13 +15,18 @@ use emr_host::training::TrainingSet;
 fn scalar_network_must_meet_the_accuracy_goal_on_every_model() {
     for model in SensorModel::ALL {
         let set = TrainingSet::new(&model, AdcKind::Avr10Bit5V);
-        let outcome = trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default()).unwrap();
+        let outcome =
+            trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default()).unwrap();
         let e = &outcome.evaluation;
         assert!(e.max_abs_cm <= 1.0, "{model}: max error {} cm", e.max_abs_cm);
         assert!(e.rms_cm <= 0.4, "{model}: RMS error {} cm", e.rms_cm);
         assert_eq!(e.missed_codes, 0, "{model}: in-range codes answered out of range");
         assert_eq!(e.false_distance_codes, 0, "{model}: out-of-range codes answered");
-        assert!(outcome.network.weights.len() <= 512, "{model}: {} weight bytes", outcome.network.weights.len());
+        assert!(
+            outcome.network.weights.len() <= 512,
+            "{model}: {} weight bytes",
+            outcome.network.weights.len()
+        );
         assert!(outcome.train_seconds <= 30.0, "{model}: {} s", outcome.train_seconds);
         // The image parses back and converts identically.
         let image = outcome.network.image().unwrap();
@@ -34,8 +42,13 @@ fn scalar_network_must_work_on_the_other_adcs() {
     for adc in [AdcKind::Avr10Bit3V3, AdcKind::Avr10Bit2V56, AdcKind::Pcf8591_8Bit5V] {
         let model = SensorModel::Gp2y0a21yk0f;
         let set = TrainingSet::new(&model, adc);
-        let outcome = trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default()).unwrap();
-        assert!(outcome.evaluation.max_abs_cm <= 1.0, "{adc}: max {}", outcome.evaluation.max_abs_cm);
+        let outcome =
+            trainer::train(NetKind::Scalar, &set, model.id(), &TrainOptions::default()).unwrap();
+        assert!(
+            outcome.evaluation.max_abs_cm <= 1.0,
+            "{adc}: max {}",
+            outcome.evaluation.max_abs_cm
+        );
         assert_eq!(outcome.network.header.adc_kind, adc.id());
     }
 }
@@ -46,8 +59,10 @@ fn training_must_be_reproducible_for_a_seed() {
     let set = TrainingSet::new(&model, AdcKind::Avr10Bit5V);
     let options = TrainOptions { max_epochs: 30, patience: 10, ..TrainOptions::default() };
     for kind in [NetKind::Scalar, NetKind::Seed] {
-        let first = trainer::train(kind, &set, model.id(), &options).unwrap().network.image().unwrap();
-        let second = trainer::train(kind, &set, model.id(), &options).unwrap().network.image().unwrap();
+        let first =
+            trainer::train(kind, &set, model.id(), &options).unwrap().network.image().unwrap();
+        let second =
+            trainer::train(kind, &set, model.id(), &options).unwrap().network.image().unwrap();
         assert_eq!(first, second, "{kind:?}: same seed, different bytes");
     }
     let other = TrainOptions { seed: 7, ..options };
@@ -64,5 +79,10 @@ fn seed_network_must_fit_the_budget_and_learn_most_codes() {
     let outcome = trainer::train(NetKind::Seed, &set, model.id(), &options).unwrap();
     assert!(outcome.network.weights.len() <= 512);
     let e = &outcome.evaluation;
-    assert!(e.exact_codes * 2 > e.codes_in_range, "{} of {} exact", e.exact_codes, e.codes_in_range);
+    assert!(
+        e.exact_codes * 2 > e.codes_in_range,
+        "{} of {} exact",
+        e.exact_codes,
+        e.codes_in_range
+    );
 }

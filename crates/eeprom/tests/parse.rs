@@ -1,6 +1,9 @@
 //! The parsers never panic on arbitrary bytes, refuse every corrupted CRC, and read back what
 //! the emitters wrote.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used)]
+
 use emr_eeprom::image::{ImageError, ImageHeader, NetKind, NetworkImage};
 use emr_eeprom::{Directory, MapHeader, RamEeprom, RecordError, StartupVariables, layout};
 use emr_mlp::{Activation, InputEncoding, Layer, Network, OutputEncoding, WeightWidth};
@@ -11,8 +14,16 @@ fn scalar_image(hidden: u8, weights_seed: u8) -> (ImageHeader, Vec<u8>) {
         Layer::new(1, hidden, Activation::Relu, WeightWidth::I8, 0, 0),
         Layer::new(hidden, 1, Activation::Identity, WeightWidth::I16, 3, 9),
     ];
-    let network = Network::try_new(InputEncoding::Scalar { shift: 2 }, OutputEncoding::Scalar { unit_mm: 1 }, 80..=520, &layers).unwrap();
-    let weights: Vec<u8> = (0..network.weight_bytes()).map(|i| (i as u8).wrapping_mul(31).wrapping_add(weights_seed)).collect();
+    let network = Network::try_new(
+        InputEncoding::Scalar { shift: 2 },
+        OutputEncoding::Scalar { unit_mm: 1 },
+        80..=520,
+        &layers,
+    )
+    .unwrap();
+    let weights: Vec<u8> = (0..network.weight_bytes())
+        .map(|i| (i as u8).wrapping_mul(31).wrapping_add(weights_seed))
+        .collect();
     (ImageHeader { sensor_model: 3, adc_kind: 0, net_kind: NetKind::Scalar, network }, weights)
 }
 

@@ -1,11 +1,23 @@
 //! The forward pass equals an independent `i128` oracle bit for bit, for random topologies,
 //! weights and codes, and never panics.
 
-use emr_mlp::{Activation, InputEncoding, Layer, Network, Output, OutputEncoding, SliceWeights, WeightWidth};
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used)]
+
+use emr_mlp::{
+    Activation, InputEncoding, Layer, Network, Output, OutputEncoding, SliceWeights, WeightWidth,
+};
 use proptest::prelude::*;
 
 /// The oracle: the contract of `Network::forward` written out with `i128` and no shared code.
-fn oracle(input: InputEncoding, output: OutputEncoding, window: (u16, u16), layers: &[Layer], bytes: &[u8], code: u16) -> Output {
+fn oracle(
+    input: InputEncoding,
+    output: OutputEncoding,
+    window: (u16, u16),
+    layers: &[Layer],
+    bytes: &[u8],
+    code: u16,
+) -> Output {
     if code < window.0 || code > window.1 {
         return Output::OutOfRange;
     }
@@ -34,7 +46,8 @@ fn oracle(input: InputEncoding, output: OutputEncoding, window: (u16, u16), laye
                 acc = (acc + x * w).clamp(i128::from(i32::MIN), i128::from(i32::MAX));
             }
             let s = layer.output_shift();
-            let rounded = if s == 0 { acc } else { ((acc + (1 << (s - 1))).min(i128::from(i32::MAX))) >> s };
+            let rounded =
+                if s == 0 { acc } else { ((acc + (1 << (s - 1))).min(i128::from(i32::MAX))) >> s };
             let y = rounded.clamp(-32768, 32767);
             let activated = match layer.activation() {
                 Activation::Identity => y,
@@ -53,11 +66,14 @@ fn oracle(input: InputEncoding, output: OutputEncoding, window: (u16, u16), laye
             Output::InRange { distance_mm: u16::try_from(mm).unwrap() }
         }
         OutputEncoding::Bits { unit_mm } => {
-            let packed: i128 = values.iter().enumerate().map(|(k, &v)| if v != 0 { 1 << k } else { 0 }).sum();
+            let packed: i128 =
+                values.iter().enumerate().map(|(k, &v)| if v != 0 { 1 << k } else { 0 }).sum();
             if packed == 0 {
                 Output::OutOfRange
             } else {
-                Output::InRange { distance_mm: u16::try_from((packed * i128::from(unit_mm)).min(65535)).unwrap() }
+                Output::InRange {
+                    distance_mm: u16::try_from((packed * i128::from(unit_mm)).min(65535)).unwrap(),
+                }
             }
         }
     }
@@ -74,29 +90,66 @@ fn activation() -> impl Strategy<Value = Activation> {
 }
 
 /// A random valid network: encodings, window, 1–3 layers, and weight bytes (sometimes short).
-fn network() -> impl Strategy<Value = (InputEncoding, OutputEncoding, (u16, u16), Vec<Layer>, Vec<u8>)> {
+fn network()
+-> impl Strategy<Value = (InputEncoding, OutputEncoding, (u16, u16), Vec<Layer>, Vec<u8>)> {
     let scalar = any::<bool>();
-    (scalar, 0_u16..1024, 0_u16..1024, prop::collection::vec((1_u8..6, activation(), any::<bool>(), 0_u8..=15, 0_u8..=30), 1..=3), 1_u8..=10)
+    (
+        scalar,
+        0_u16..1024,
+        0_u16..1024,
+        prop::collection::vec((1_u8..6, activation(), any::<bool>(), 0_u8..=15, 0_u8..=30), 1..=3),
+        1_u8..=10,
+    )
         .prop_flat_map(|(scalar, a, b, specs, unit)| {
             let (low, high) = (a.min(b), a.max(b));
-            let input = if scalar { InputEncoding::Scalar { shift: 5 } } else { InputEncoding::Bits { count: 10 } };
+            let input = if scalar {
+                InputEncoding::Scalar { shift: 5 }
+            } else {
+                InputEncoding::Bits { count: 10 }
+            };
             let mut layers = Vec::new();
             let mut previous = input.width();
             let count = specs.len();
-            for (index, (outputs, activation, wide, bias_shift, output_shift)) in specs.into_iter().enumerate() {
+            for (index, (outputs, activation, wide, bias_shift, output_shift)) in
+                specs.into_iter().enumerate()
+            {
                 let last = index + 1 == count;
                 let (outputs, activation) = match (last, scalar) {
-                    (true, true) => (1, if activation == Activation::Step { Activation::Identity } else { activation }),
+                    (true, true) => (
+                        1,
+                        if activation == Activation::Step {
+                            Activation::Identity
+                        } else {
+                            activation
+                        },
+                    ),
                     (true, false) => (outputs, Activation::Step),
                     (false, _) => (outputs, activation),
                 };
                 let width = if wide { WeightWidth::I16 } else { WeightWidth::I8 };
-                layers.push(Layer::new(previous, outputs, activation, width, bias_shift, output_shift));
+                layers.push(Layer::new(
+                    previous,
+                    outputs,
+                    activation,
+                    width,
+                    bias_shift,
+                    output_shift,
+                ));
                 previous = outputs;
             }
-            let output = if scalar { OutputEncoding::Scalar { unit_mm: unit } } else { OutputEncoding::Bits { unit_mm: unit } };
+            let output = if scalar {
+                OutputEncoding::Scalar { unit_mm: unit }
+            } else {
+                OutputEncoding::Bits { unit_mm: unit }
+            };
             let bytes: usize = layers.iter().map(|l| usize::from(l.weight_bytes().unwrap())).sum();
-            (Just(input), Just(output), Just((low, high)), Just(layers), prop::collection::vec(any::<u8>(), bytes.saturating_sub(3)..=bytes))
+            (
+                Just(input),
+                Just(output),
+                Just((low, high)),
+                Just(layers),
+                prop::collection::vec(any::<u8>(), bytes.saturating_sub(3)..=bytes),
+            )
         })
 }
 

@@ -107,20 +107,49 @@ impl SensorModel {
         let slow = (38.3, 9.6);
         let fast = (16.5, 3.7);
         let (name, id, range, cycle, supply, assumed) = match self {
-            Self::Gp2d12 => ("GP2D12", emr_eeprom::sensor_model::GP2D12, (10.0, 80.0), slow, (33.0, 50.0), true),
-            Self::Gp2d120 => ("GP2D120", emr_eeprom::sensor_model::GP2D120, (4.0, 30.0), slow, (33.0, 50.0), false),
-            Self::Gp2y0a21yk0f => {
-                ("GP2Y0A21YK0F", emr_eeprom::sensor_model::GP2Y0A21YK0F, (10.0, 80.0), slow, (30.0, 40.0), false)
+            Self::Gp2d12 => {
+                ("GP2D12", emr_eeprom::sensor_model::GP2D12, (10.0, 80.0), slow, (33.0, 50.0), true)
             }
-            Self::Gp2y0a02yk0f => {
-                ("GP2Y0A02YK0F", emr_eeprom::sensor_model::GP2Y0A02YK0F, (20.0, 150.0), slow, (33.0, 50.0), false)
-            }
-            Self::Gp2y0a41sk0f => {
-                ("GP2Y0A41SK0F", emr_eeprom::sensor_model::GP2Y0A41SK0F, (4.0, 30.0), fast, (12.0, 22.0), false)
-            }
-            Self::Gp2y0a710k0f => {
-                ("GP2Y0A710K0F", emr_eeprom::sensor_model::GP2Y0A710K0F, (100.0, 550.0), fast, (30.0, 50.0), true)
-            }
+            Self::Gp2d120 => (
+                "GP2D120",
+                emr_eeprom::sensor_model::GP2D120,
+                (4.0, 30.0),
+                slow,
+                (33.0, 50.0),
+                false,
+            ),
+            Self::Gp2y0a21yk0f => (
+                "GP2Y0A21YK0F",
+                emr_eeprom::sensor_model::GP2Y0A21YK0F,
+                (10.0, 80.0),
+                slow,
+                (30.0, 40.0),
+                false,
+            ),
+            Self::Gp2y0a02yk0f => (
+                "GP2Y0A02YK0F",
+                emr_eeprom::sensor_model::GP2Y0A02YK0F,
+                (20.0, 150.0),
+                slow,
+                (33.0, 50.0),
+                false,
+            ),
+            Self::Gp2y0a41sk0f => (
+                "GP2Y0A41SK0F",
+                emr_eeprom::sensor_model::GP2Y0A41SK0F,
+                (4.0, 30.0),
+                fast,
+                (12.0, 22.0),
+                false,
+            ),
+            Self::Gp2y0a710k0f => (
+                "GP2Y0A710K0F",
+                emr_eeprom::sensor_model::GP2Y0A710K0F,
+                (100.0, 550.0),
+                fast,
+                (30.0, 50.0),
+                true,
+            ),
         };
         SensorSpec {
             name,
@@ -156,7 +185,7 @@ impl SensorModel {
         CURVES[index].get_or_init(|| {
             let points = self.reference_points();
             // The embedded data are fixed, and a unit test builds every curve.
-            Curve::new(&points).unwrap_or_else(|| Curve::fallback())
+            Curve::new(&points).unwrap_or_else(Curve::fallback)
         })
     }
 
@@ -178,7 +207,9 @@ impl SensorModel {
                 // GP2Y0A41SK0F, the same sensor's successor with the same curve.
                 let mut points = table(GP2D120_CSV, 0, 1, |_| true);
                 points.extend(
-                    table(GP2Y0A41_CSV, 2, 3, |row| row[1] == "white90").into_iter().filter(|p| p.0 < 3.0),
+                    table(GP2Y0A41_CSV, 2, 3, |row| row[1] == "white90")
+                        .into_iter()
+                        .filter(|p| p.0 < 3.0),
                 );
                 points
             }
@@ -257,7 +288,12 @@ impl FromStr for SensorModel {
 
 /// Parses the rows of an embedded table: the columns `distance` and `volts` of the rows that
 /// `keep` accepts (the header and malformed rows are skipped: the data are fixed).
-fn table(text: &str, distance: usize, volts: usize, keep: impl Fn(&[&str]) -> bool) -> Vec<(f64, f64)> {
+fn table(
+    text: &str,
+    distance: usize,
+    volts: usize,
+    keep: impl Fn(&[&str]) -> bool,
+) -> Vec<(f64, f64)> {
     text.lines()
         .skip(1)
         .filter_map(|line| {
@@ -291,7 +327,8 @@ impl Curve {
         let peak_index = points.iter().rposition(|p| p.1 == max_volts)?;
         let peak = points[peak_index];
         let rising = Pchip::new(&points[..=peak_index])?;
-        let mut falling: Vec<(f64, f64)> = points[peak_index..].iter().map(|&(d, v)| (1.0 / d, v)).collect();
+        let mut falling: Vec<(f64, f64)> =
+            points[peak_index..].iter().map(|&(d, v)| (1.0 / d, v)).collect();
         falling.reverse();
         if falling.windows(2).any(|w| w[1].1 <= w[0].1) {
             return None;
@@ -340,7 +377,7 @@ impl Curve {
     /// for a voltage ≤ 0.
     #[must_use]
     pub fn distance_cm(&self, volts: f64) -> Option<f64> {
-        if !(volts > 0.0) || volts > self.peak.1 {
+        if volts.is_nan() || volts <= 0.0 || volts > self.peak.1 {
             return None;
         }
         if volts <= self.far.1 {
@@ -368,7 +405,10 @@ mod tests {
     fn every_model_should_build_its_curve_from_the_data() {
         for model in SensorModel::ALL {
             let points = model.reference_points();
-            assert!(Curve::new(&points).is_some(), "{model}: the embedded points must make a curve");
+            assert!(
+                Curve::new(&points).is_some(),
+                "{model}: the embedded points must make a curve"
+            );
             let curve = model.curve();
             let (min, max) = model.rated_range_cm();
             assert!(curve.peak().0 < min, "{model}: the peak must lie before the rated range");

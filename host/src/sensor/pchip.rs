@@ -70,7 +70,10 @@ impl Pchip {
             s * s * (3.0 - 2.0 * s),
             s * s * (s - 1.0),
         );
-        h00 * self.y[i] + h10 * h * self.slope[i] + h01 * self.y[i + 1] + h11 * h * self.slope[i + 1]
+        h00 * self.y[i]
+            + h10 * h * self.slope[i]
+            + h01 * self.y[i + 1]
+            + h11 * h * self.slope[i + 1]
     }
 
     /// The smallest and largest `x`.

@@ -134,7 +134,12 @@ pub fn evaluate(network: &TrainedNetwork, set: &TrainingSet) -> Evaluation {
             (None, Some(_)) => false_distance += 1,
             (None, None) => {}
         }
-        per_code.push(CodeResult { code: sample.code, ideal_cm: sample.distance_cm, network_cm, error_cm });
+        per_code.push(CodeResult {
+            code: sample.code,
+            ideal_cm: sample.distance_cm,
+            network_cm,
+            error_cm,
+        });
     }
     let rms_cm = if count == 0 { 0.0 } else { (sum_sq / f64::from(count)).sqrt() };
     Evaluation {
@@ -197,8 +202,13 @@ fn progress_bar(options: &TrainOptions) -> ProgressBar {
     if !options.progress {
         return ProgressBar::hidden();
     }
-    let bar = ProgressBar::with_draw_target(Some(u64::from(options.max_epochs)), ProgressDrawTarget::stderr());
-    if let Ok(style) = ProgressStyle::with_template("{msg:>24} [{bar:40}] {pos}/{len} epochs ({elapsed})") {
+    let bar = ProgressBar::with_draw_target(
+        Some(u64::from(options.max_epochs)),
+        ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg:>24} [{bar:40}] {pos}/{len} epochs ({elapsed})")
+    {
         bar.set_style(style.progress_chars("=> "));
     }
     bar

@@ -120,7 +120,13 @@ fn initial_knots(xs: &[f64], ys: &[f64], pieces: usize) -> Vec<f64> {
 
 /// The float model's knots after training (the first knot sits below the window, so that
 /// neuron carries the linear term).
-fn fit_knots(xs: &[f64], ys: &[f64], width: usize, options: &TrainOptions, progress: &ProgressBar) -> Vec<f64> {
+fn fit_knots(
+    xs: &[f64],
+    ys: &[f64],
+    width: usize,
+    options: &TrainOptions,
+    progress: &ProgressBar,
+) -> Vec<f64> {
     let mut knots = vec![xs[0] - 1.0];
     knots.extend(initial_knots(xs, ys, width));
     knots.truncate(width);
@@ -185,7 +191,11 @@ fn hidden(xs: &[f64], knots: &[f64], scale: f64) -> Vec<Vec<f64>> {
 }
 
 fn residuals(features: &[Vec<f64>], ys: &[f64], output: &[f64]) -> Vec<f64> {
-    features.iter().zip(ys).map(|(row, y)| row.iter().zip(output).map(|(a, b)| a * b).sum::<f64>() - y).collect()
+    features
+        .iter()
+        .zip(ys)
+        .map(|(row, y)| row.iter().zip(output).map(|(a, b)| a * b).sum::<f64>() - y)
+        .collect()
 }
 
 /// Lawson's update towards the minimax fit: `w_i ← w_i·|e_i|`, normalised.
@@ -200,7 +210,11 @@ fn lawson_update(weights: &mut [f64], residuals: &[f64]) {
 
 /// Solves `min Σ w_i (row_i · β − y_i)²` by the normal equations (with a tiny ridge) and
 /// Gaussian elimination with partial pivoting.
-pub fn weighted_least_squares(features: &[Vec<f64>], ys: &[f64], weights: &[f64]) -> Option<Vec<f64>> {
+pub fn weighted_least_squares(
+    features: &[Vec<f64>],
+    ys: &[f64],
+    weights: &[f64],
+) -> Option<Vec<f64>> {
     let p = features.first()?.len();
     let mut a = vec![vec![0.0; p + 1]; p];
     for ((row, &y), &w) in features.iter().zip(ys).zip(weights) {
@@ -216,31 +230,7 @@ pub fn weighted_least_squares(features: &[Vec<f64>], ys: &[f64], weights: &[f64]
     for (j, row) in a.iter_mut().enumerate() {
         row[j] += 1e-12 * trace.max(1e-300);
     }
-    solve(a)
-}
-
-/// Gaussian elimination on an augmented `p × (p + 1)` matrix.
-fn solve(mut a: Vec<Vec<f64>>) -> Option<Vec<f64>> {
-    let p = a.len();
-    for column in 0..p {
-        let pivot = (column..p).max_by(|&i, &j| a[i][column].abs().total_cmp(&a[j][column].abs()))?;
-        if a[pivot][column].abs() < 1e-300 {
-            return None;
-        }
-        a.swap(column, pivot);
-        for row in column + 1..p {
-            let factor = a[row][column] / a[column][column];
-            for k in column..=p {
-                a[row][k] -= factor * a[column][k];
-            }
-        }
-    }
-    let mut beta = vec![0.0; p];
-    for row in (0..p).rev() {
-        let sum: f64 = (row + 1..p).map(|k| a[row][k] * beta[k]).sum();
-        beta[row] = (a[row][p] - sum) / a[row][row];
-    }
-    beta.iter().all(|b| b.is_finite()).then_some(beta)
+    crate::fit::gauss(&mut a)
 }
 
 /// `x` rounded to the nearest integer, as `i64` for the integer search (clamped far outside
@@ -263,17 +253,17 @@ fn quantise(
     sensor_model: u8,
 ) -> Result<TrainedNetwork, TrainError> {
     let scale = f64::from(1_u32 << INPUT_SHIFT);
-    let mut biases: Vec<i16> = knots
-        .iter()
-        .map(|&t| i16::try_from(-round_i64(t * scale)).unwrap_or(i16::MIN))
-        .collect();
+    let mut biases: Vec<i16> =
+        knots.iter().map(|&t| i16::try_from(-round_i64(t * scale)).unwrap_or(i16::MIN)).collect();
     biases.sort_unstable_by(|a, b| b.cmp(a));
     biases.dedup();
     // Exact integer hidden activations, as the fixed-point pass computes them.
     let codes: Vec<i64> = xs.iter().map(|&x| round_i64(x)).collect();
     let activations: Vec<Vec<i64>> = codes
         .iter()
-        .map(|&code| biases.iter().map(|&b| ((code << INPUT_SHIFT) + i64::from(b)).max(0)).collect())
+        .map(|&code| {
+            biases.iter().map(|&b| ((code << INPUT_SHIFT) + i64::from(b)).max(0)).collect()
+        })
         .collect();
     let features: Vec<Vec<f64>> = activations
         .iter()
@@ -285,7 +275,8 @@ fn quantise(
         .collect();
     // Lawson-weighted least squares on the integer activations.
     let mut weights = vec![1.0 / xs.len() as f64; xs.len()];
-    let mut output = weighted_least_squares(&features, ys, &weights).ok_or(TrainError::EmptyRange)?;
+    let mut output =
+        weighted_least_squares(&features, ys, &weights).ok_or(TrainError::EmptyRange)?;
     let mut best = (f64::INFINITY, output.clone());
     for _ in 0..200 {
         let r = residuals(&features, ys, &output);
@@ -304,7 +295,7 @@ fn quantise(
     let (v, c) = (&output[..hidden_count], output[hidden_count]);
     // Output scale 2^s: the largest with every |v_j|·2^s ≤ 32767 and the accumulator in range.
     let max_v = v.iter().fold(0.0_f64, |a, &b| a.max(b.abs())).max(1e-12);
-    let max_h = ((u32::from(window.1) << INPUT_SHIFT) + 1) as f64;
+    let max_h = f64::from((u32::from(window.1) << INPUT_SHIFT) + 1);
     let mut shift: u8 = 0;
     while shift < 24 {
         let next = f64::from(1_u32 << (shift + 1));
@@ -328,7 +319,8 @@ fn quantise(
         let mut worst = 0.0_f64;
         let mut sum = 0.0;
         for (row, &y) in activations.iter().zip(&targets) {
-            let acc: i64 = row.iter().zip(v_int).map(|(h, w)| h * w).sum::<i64>() + (c_int << bias_shift);
+            let acc: i64 =
+                row.iter().zip(v_int).map(|(h, w)| h * w).sum::<i64>() + (c_int << bias_shift);
             let mm = if shift == 0 { acc } else { (acc + (1 << (shift - 1))) >> shift };
             let error = mm.max(0) as f64 - y;
             worst = worst.max(error.abs());
@@ -342,12 +334,18 @@ fn quantise(
         for j in 0..=hidden_count {
             for step in [1_i64, -1, 2, -2, 4, -4, 8, -8, 16, -16] {
                 let (mut trial_v, mut trial_c) = (v_int.clone(), c_int);
-                if j < hidden_count { trial_v[j] += step } else { trial_c += step }
+                if j < hidden_count {
+                    trial_v[j] += step
+                } else {
+                    trial_c += step
+                }
                 if trial_v.iter().any(|w| w.abs() > 32_767) || trial_c.abs() > 32_767 {
                     continue;
                 }
                 let trial = score(&trial_v, trial_c);
-                if trial.0 < current.0 - 1e-9 || (trial.0 <= current.0 + 1e-9 && trial.1 < current.1) {
+                if trial.0 < current.0 - 1e-9
+                    || (trial.0 <= current.0 + 1e-9 && trial.1 < current.1)
+                {
                     (v_int, c_int, current) = (trial_v, trial_c, trial);
                     improved = true;
                 }
@@ -377,7 +375,8 @@ fn quantise(
     for &w in &v_int {
         bytes.extend_from_slice(&i16::try_from(w).unwrap_or(0).to_le_bytes());
     }
-    let header = ImageHeader { sensor_model, adc_kind: set.adc.id(), net_kind: NetKind::Scalar, network };
+    let header =
+        ImageHeader { sensor_model, adc_kind: set.adc.id(), net_kind: NetKind::Scalar, network };
     Ok(TrainedNetwork { header, weights: bytes })
 }
 

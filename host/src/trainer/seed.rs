@@ -41,7 +41,10 @@ pub fn output_bits(max_cm: f64) -> usize {
 /// The widest hidden layer (≤ 32) within the weight budget.
 #[must_use]
 pub fn hidden_width(inputs: usize, outputs: usize) -> usize {
-    (1..=32).rev().find(|&h| h * (2 + inputs) + outputs * (2 + h) <= WEIGHT_BUDGET_BYTES).unwrap_or(1)
+    (1..=32)
+        .rev()
+        .find(|&h| h * (2 + inputs) + outputs * (2 + h) <= WEIGHT_BUDGET_BYTES)
+        .unwrap_or(1)
 }
 
 fn sigmoid(x: f64) -> f64 {
@@ -109,9 +112,13 @@ pub fn train(
     let scale1 = 1.0 / (inputs as f64).sqrt();
     let scale2 = 1.0 / (width as f64).sqrt();
     let mut params = Params {
-        w1: (0..width).map(|_| (0..inputs).map(|_| 2.0 * scale1 * rng.next_signed_unit()).collect()).collect(),
+        w1: (0..width)
+            .map(|_| (0..inputs).map(|_| 2.0 * scale1 * rng.next_signed_unit()).collect())
+            .collect(),
         b1: (0..width).map(|_| scale1 * rng.next_signed_unit()).collect(),
-        w2: (0..outputs).map(|_| (0..width).map(|_| 2.0 * scale2 * rng.next_signed_unit()).collect()).collect(),
+        w2: (0..outputs)
+            .map(|_| (0..width).map(|_| 2.0 * scale2 * rng.next_signed_unit()).collect())
+            .collect(),
         b2: vec![0.0; outputs],
     };
     let n_params = params.flat_len();
@@ -133,7 +140,8 @@ pub fn train(
                 backward(&params, x, t, straight_through, &mut grad);
             }
             step += 1;
-            let (c1, c2) = (1.0 - beta1.powi(step.min(100_000)), 1.0 - beta2.powi(step.min(100_000)));
+            let (c1, c2) =
+                (1.0 - beta1.powi(step.min(100_000)), 1.0 - beta2.powi(step.min(100_000)));
             params.for_each_mut(|k, w| {
                 let g = grad[k] / batch as f64;
                 m[k] = beta1 * m[k] + (1.0 - beta1) * g;
@@ -166,8 +174,9 @@ pub fn train(
 fn backward(params: &Params, x: &[f64], t: &[f64], straight_through: bool, grad: &mut [f64]) {
     let width = params.b1.len();
     let inputs = x.len();
-    let pre: Vec<f64> =
-        (0..width).map(|h| params.b1[h] + params.w1[h].iter().zip(x).map(|(w, xi)| w * xi).sum::<f64>()).collect();
+    let pre: Vec<f64> = (0..width)
+        .map(|h| params.b1[h] + params.w1[h].iter().zip(x).map(|(w, xi)| w * xi).sum::<f64>())
+        .collect();
     let hidden: Vec<f64> = pre
         .iter()
         .map(|&p| if straight_through { f64::from(u8::from(p >= 0.0)) } else { sigmoid(p) })
@@ -175,7 +184,9 @@ fn backward(params: &Params, x: &[f64], t: &[f64], straight_through: bool, grad:
     let mut hidden_error = vec![0.0; width];
     let offset = width * (inputs + 1);
     for (o, target) in t.iter().enumerate() {
-        let out = sigmoid(params.b2[o] + params.w2[o].iter().zip(&hidden).map(|(w, h)| w * h).sum::<f64>());
+        let out = sigmoid(
+            params.b2[o] + params.w2[o].iter().zip(&hidden).map(|(w, h)| w * h).sum::<f64>(),
+        );
         let delta = out - target;
         let base = offset + o * (width + 1);
         for h in 0..width {
@@ -201,13 +212,17 @@ fn hard_forward(params: &Params, x: &[f64]) -> Vec<f64> {
         .w1
         .iter()
         .zip(&params.b1)
-        .map(|(row, b)| f64::from(u8::from(b + row.iter().zip(x).map(|(w, xi)| w * xi).sum::<f64>() >= 0.0)))
+        .map(|(row, b)| {
+            f64::from(u8::from(b + row.iter().zip(x).map(|(w, xi)| w * xi).sum::<f64>() >= 0.0))
+        })
         .collect();
     params
         .w2
         .iter()
         .zip(&params.b2)
-        .map(|(row, b)| f64::from(u8::from(b + row.iter().zip(&hidden).map(|(w, h)| w * h).sum::<f64>() >= 0.0)))
+        .map(|(row, b)| {
+            f64::from(u8::from(b + row.iter().zip(&hidden).map(|(w, h)| w * h).sum::<f64>() >= 0.0))
+        })
         .collect()
 }
 
@@ -233,7 +248,12 @@ fn to_i16(x: f64) -> [u8; 2] {
     value.to_le_bytes()
 }
 
-fn quantise(params: &Params, set: &TrainingSet, sensor_model: u8, inputs: usize) -> Result<TrainedNetwork, TrainError> {
+fn quantise(
+    params: &Params,
+    set: &TrainingSet,
+    sensor_model: u8,
+    inputs: usize,
+) -> Result<TrainedNetwork, TrainError> {
     let width = params.b1.len();
     let outputs = params.b2.len();
     let mut bytes = Vec::new();
@@ -258,7 +278,8 @@ fn quantise(params: &Params, set: &TrainingSet, sensor_model: u8, inputs: usize)
         0..=set.adc.max_code(),
         &layers,
     )?;
-    let header = ImageHeader { sensor_model, adc_kind: set.adc.id(), net_kind: NetKind::Seed, network };
+    let header =
+        ImageHeader { sensor_model, adc_kind: set.adc.id(), net_kind: NetKind::Seed, network };
     Ok(TrainedNetwork { header, weights: bytes })
 }
 
