@@ -30,10 +30,19 @@
 //! `j = 0` exactly on the target. Targets behind it, or too close to stop at, make it slow down
 //! to `j = 0`, pass, reverse and come back.
 //!
+//! # Plan
+//!
+//! Those rules are applied in closed form whenever a command arrives (not per step): from the
+//! steps left `R`, the ramp index `j` and the speed limit, [`Planner`] computes a plan of at
+//! most five parts, `brake d₁ → (reverse) → accelerate a → cruise c → decelerate d₂`, with
+//! `m = R − j`, `a = min(cap − j, ⌊m/2⌋)`, `c = m − 2a`, `d₂ = j + a` (and a brake to `j = 0`
+//! first when `m <= 0`, or down to the limit when `j` is above it). Per step the planner then
+//! only runs the current part and counts it down.
+//!
 //! # Per-step cost
 //!
-//! Only 8-, 16- and 32-bit additions, subtractions and comparisons, one table segment at a
-//! time: no multiplication, division, 64-bit value or float. `c(j)` within a segment of length
+//! Only 8- and 16-bit additions, subtractions and comparisons, one table segment at a
+//! time: no multiplication, division, 32- or 64-bit value or float. `c(j)` within a segment of length
 //! `L` and interval drop `D = q·L + r` advances by `q` per step plus one more tick whenever the
 //! Bresenham accumulator (adding `r`, modulo `L`) wraps; walking backwards undoes exactly that,
 //! so up and down are bit-for-bit mirror images.
@@ -88,15 +97,26 @@ struct Segment {
     quotient: u16,
     /// `r = D mod L`.
     remainder: u16,
-    /// `L − r`: the accumulator wraps when it reaches this.
-    headroom: u16,
+}
+
+/// What the current part of the plan does per step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Phase {
+    /// Standing at the target.
+    Rest,
+    /// Emit `c(j)`, then `j → j + 1`.
+    Accelerate,
+    /// Emit `c(j)`.
+    Cruise,
+    /// `j → j − 1`, then emit `c(j)`.
+    Decelerate,
 }
 
 /// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
 ///
-/// `size_of::<Planner>()` is 117 bytes on AVR and 120 on the host with the default 11 points
-/// (`8·POINTS + 29`, rounded up to 4 on the host), so two fit easily in the ATmega328P's 2 KB of
-/// SRAM. More points follow the curve more closely (see the crate docs).
+/// `size_of::<Planner>()` is 118 bytes with the default 13 points (`6·POINTS + 40`), so two
+/// fit easily in the ATmega328P's 2 KB of SRAM. More points follow the curve more closely (see
+/// the crate docs).
 ///
 /// # Units
 ///
@@ -105,31 +125,40 @@ struct Segment {
 // `repr(C)` keeps the per-step fields first: AVR's `ldd`/`std` reach 63 bytes from a pointer.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct Planner<const POINTS: usize = 11> {
-    /// Steps left to the target in the current direction minus the ramp index: the planner
-    /// decelerates at `<= 0` and may accelerate at `>= 2`.
-    margin: i32,
-    target: i32,
-    timer_hz: u32,
+pub struct Planner<const POINTS: usize = 13> {
+    /// The current part's per-step action.
+    phase: Phase,
+    /// The segment holding `j`: `k_segment <= j < k_{segment+1}`, or the last point at `j = J`.
+    segment: u8,
+    direction: Direction,
+    /// Steps left in the current part (a cruise runs in chunks of at most `u16::MAX`).
+    phase_left: u16,
     /// The ramp index `j`.
     level: u16,
-    /// The highest ramp index allowed by the speed limit.
-    level_cap: u16,
     /// Bresenham accumulator of the current segment, `0 .. L`.
     error: u16,
     /// `c(j)`.
     interval: u16,
     /// The interval of the last step returned, 0 when stopped.
     last_interval: u16,
+    /// The highest ramp index allowed by the speed limit.
+    level_cap: u16,
     /// `c_s`.
     start_interval: u16,
     /// `c_0`.
     cruise_interval: u16,
-    /// The segment holding `j`: `k_segment <= j < k_{segment+1}`, or the last point at `j = J`.
-    segment: u8,
-    direction: Direction,
+    /// Acceleration steps of the plan not yet started.
+    accelerate_steps: u16,
+    /// Deceleration steps of the plan not yet started.
+    decelerate_steps: u16,
+    /// Whether the direction reverses when the braking part ends.
+    reverse: bool,
     /// Index of the last support point (`count − 1`).
     last_point: u8,
+    /// Cruise steps of the plan not yet started.
+    cruise_steps: u32,
+    target: i32,
+    timer_hz: u32,
     segments: [Segment; POINTS],
 }
 
@@ -177,24 +206,28 @@ impl<const POINTS: usize> Planner<POINTS> {
                 // The table's steps are strictly increasing, so `length >= 1`.
                 segment.quotient = drop.checked_div(length).unwrap_or(0);
                 segment.remainder = drop.checked_rem(length).unwrap_or(0);
-                segment.headroom = length.wrapping_sub(segment.remainder);
             }
         }
         let start_interval = entry(&table.intervals, 0);
         Ok(Self {
-            margin: 0,
-            target: 0,
-            timer_hz: params.timer_hz,
+            phase: Phase::Rest,
+            segment: 0,
+            direction: Direction::Forward,
+            phase_left: 0,
             level: 0,
-            level_cap: entry(&table.steps, last_point),
             error: 0,
             interval: start_interval,
             last_interval: 0,
+            level_cap: entry(&table.steps, last_point),
             start_interval,
             cruise_interval: entry(&table.intervals, last_point),
-            segment: 0,
-            direction: Direction::Forward,
+            accelerate_steps: 0,
+            decelerate_steps: 0,
+            reverse: false,
             last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
+            cruise_steps: 0,
+            target: 0,
+            timer_hz: params.timer_hz,
             segments,
         })
     }
@@ -232,53 +265,129 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// # Cost
     ///
-    /// Constant: 8/16/32-bit additions and comparisons only (see the crate docs for the
-    /// measured AVR cycles).
+    /// Constant: 8/16-bit additions and comparisons only (see the crate docs for the measured
+    /// AVR cycles).
     pub fn next_interval(&mut self) -> Option<Step> {
-        if self.level == 0 && self.margin <= 0 && !self.turn() {
-            self.last_interval = 0;
-            return None;
-        }
-        let interval = if self.level != 0 && (self.margin <= 0 || self.level > self.level_cap) {
-            // Steps left and ramp index both drop by one: the margin stays.
-            self.step_down();
-            self.interval
-        } else {
-            let interval = self.interval;
-            if self.margin >= 2 && self.level < self.level_cap {
+        let interval = match self.phase {
+            Phase::Accelerate => {
+                let interval = self.interval;
                 self.step_up();
-                self.margin = self.margin.wrapping_sub(2);
-            } else {
-                self.margin = self.margin.wrapping_sub(1);
+                interval
             }
-            interval
+            Phase::Cruise => self.interval,
+            Phase::Decelerate => {
+                self.step_down();
+                self.interval
+            }
+            Phase::Rest => {
+                self.last_interval = 0;
+                return None;
+            }
         };
-        self.last_interval = interval;
-        Some(Step { interval_ticks: interval, direction: self.direction })
-    }
-
-    /// At standstill with the target not ahead: reverse towards it, or report the stop.
-    #[inline(never)]
-    #[cold]
-    fn turn(&mut self) -> bool {
-        if self.margin == 0 {
-            return false;
+        let direction = self.direction;
+        self.phase_left = self.phase_left.wrapping_sub(1);
+        if self.phase_left == 0 {
+            self.advance();
         }
-        self.margin = self.margin.wrapping_neg();
-        self.direction = self.direction.reversed();
-        true
+        self.last_interval = interval;
+        Some(Step { interval_ticks: interval, direction })
     }
 
-    /// Steps left to the target in the current direction (negative: it is behind).
+    /// Starts the next non-empty part of the plan (reversing after a brake if planned). The
+    /// parts are used up in order, so the first non-empty count is the next part.
+    #[inline(never)]
+    fn advance(&mut self) {
+        if self.reverse {
+            self.reverse = false;
+            self.direction = self.direction.reversed();
+        }
+        if self.accelerate_steps != 0 {
+            self.phase = Phase::Accelerate;
+            self.phase_left = core::mem::take(&mut self.accelerate_steps);
+        } else if self.cruise_steps != 0 {
+            // A long cruise runs in chunks of at most u16::MAX steps.
+            let chunk = u16::try_from(self.cruise_steps).unwrap_or(u16::MAX);
+            self.cruise_steps = self.cruise_steps.wrapping_sub(u32::from(chunk));
+            self.phase = Phase::Cruise;
+            self.phase_left = chunk;
+        } else if self.decelerate_steps != 0 {
+            self.phase = Phase::Decelerate;
+            self.phase_left = core::mem::take(&mut self.decelerate_steps);
+        } else {
+            self.phase = Phase::Rest;
+        }
+    }
+
+    /// Steps left to the target in the current direction (negative: it is behind), from the
+    /// plan.
     fn remaining(&self) -> i32 {
-        self.margin.wrapping_add(i32::from(self.level))
+        // Every count is below 2^31 for targets within i32::MAX, so wrapping is exact.
+        let later = i32::from(self.accelerate_steps)
+            .wrapping_add(i32::try_from(self.cruise_steps).unwrap_or(i32::MAX))
+            .wrapping_add(i32::from(self.decelerate_steps));
+        let current = i32::from(self.phase_left);
+        if self.reverse {
+            // Still braking towards the turning point: the later parts come back.
+            current.wrapping_sub(later)
+        } else {
+            current.wrapping_add(later)
+        }
     }
 
-    fn set_remaining(&mut self, remaining: i32) {
-        self.margin = remaining.wrapping_sub(i32::from(self.level));
+    /// Replaces the plan by the one for `remaining` steps to go in the current direction,
+    /// from the current ramp index and speed limit (see the module docs).
+    fn plan(&mut self, remaining: i32) {
+        let level = self.level;
+        let margin = remaining.wrapping_sub(i32::from(level));
+        self.accelerate_steps = 0;
+        self.cruise_steps = 0;
+        self.decelerate_steps = 0;
+        self.reverse = false;
+        if level != 0 && (margin <= 0 || level > self.level_cap) {
+            // Brake first: to a stop (then reverse if the target is behind), or down to the limit.
+            if margin <= 0 {
+                self.reverse = margin != 0;
+                self.plan_from_rest_level(0, margin.saturating_neg());
+                self.phase_left = level;
+            } else {
+                self.plan_from_rest_level(self.level_cap, margin);
+                self.phase_left = level.wrapping_sub(self.level_cap);
+            }
+            self.phase = Phase::Decelerate;
+            return;
+        }
+        let mut margin = margin;
+        if margin <= 0 {
+            // At standstill (`j = 0 <= cap` here): stay, or turn towards a target behind.
+            if margin == 0 {
+                self.phase = Phase::Rest;
+                self.phase_left = 0;
+                return;
+            }
+            self.direction = self.direction.reversed();
+            margin = margin.saturating_neg();
+        }
+        self.plan_from_rest_level(level, margin);
+        self.phase_left = 0;
+        self.advance();
     }
 
-    /// `j → j + 1`; the caller guarantees `j < J`.
+    /// Accelerate, cruise and decelerate parts from ramp index `level` (at most the limit) with
+    /// `margin = R − level >= 0`.
+    fn plan_from_rest_level(&mut self, level: u16, margin: i32) {
+        let room = self.level_cap.saturating_sub(level);
+        // ⌊m/2⌋ >= 0 fits u16 after the `min` with `room`.
+        let half = u32::try_from(margin >> 1).unwrap_or(0);
+        let accelerate = u16::try_from(half.min(u32::from(room))).unwrap_or(0);
+        self.accelerate_steps = accelerate;
+        // m − 2a >= 0 and below 2^31.
+        self.cruise_steps = u32::try_from(margin.max(0))
+            .unwrap_or(0)
+            .wrapping_sub(u32::from(accelerate).wrapping_mul(2));
+        self.decelerate_steps = level.wrapping_add(accelerate);
+    }
+
+    /// `j → j + 1`; the plan guarantees `j < J`.
     // Out of line: inlined, its registers would be saved on every step, cruising too.
     #[inline(never)]
     fn step_up(&mut self) {
@@ -288,8 +397,9 @@ impl<const POINTS: usize> Planner<POINTS> {
         };
         self.interval = self.interval.wrapping_sub(segment.quotient);
         // error + r >= L, written without overflowing u16.
-        if self.error >= segment.headroom {
-            self.error = self.error.wrapping_sub(segment.headroom);
+        let headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
+        if self.error >= headroom {
+            self.error = self.error.wrapping_sub(headroom);
             self.interval = self.interval.wrapping_sub(1);
         } else {
             self.error = self.error.wrapping_add(segment.remainder);
@@ -302,7 +412,7 @@ impl<const POINTS: usize> Planner<POINTS> {
         }
     }
 
-    /// `j → j − 1`; the caller guarantees `j > 0`.
+    /// `j → j − 1`; the plan guarantees `j > 0`.
     #[inline(never)]
     fn step_down(&mut self) {
         let mut index = usize::from(self.segment);
@@ -313,10 +423,13 @@ impl<const POINTS: usize> Planner<POINTS> {
             self.segment = self.segment.wrapping_sub(1);
             self.error = 0;
         }
-        let Some(segment) = self.segments.get(index) else { return };
+        let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) else {
+            return;
+        };
         self.interval = self.interval.wrapping_add(segment.quotient);
         if self.error < segment.remainder {
-            self.error = self.error.wrapping_add(segment.headroom);
+            let headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
+            self.error = self.error.wrapping_add(headroom);
             self.interval = self.interval.wrapping_add(1);
         } else {
             self.error = self.error.wrapping_sub(segment.remainder);
@@ -334,10 +447,10 @@ impl<const POINTS: usize> Planner<POINTS> {
         let level = level.min(self.segment_at(last).start);
         let index = (0..=last).rev().find(|&i| self.segment_at(i).start <= level).unwrap_or(0);
         let segment = self.segment_at(index);
+        let start_interval = self.point_intervals().nth(index).unwrap_or(self.start_interval);
         self.level = level;
         self.segment = u8::try_from(index).unwrap_or(0);
         self.error = 0;
-        let start_interval = self.point_intervals().nth(index).unwrap_or(self.start_interval);
         self.interval = start_interval;
         if index == last {
             return;
@@ -389,9 +502,7 @@ impl<const POINTS: usize> Planner<POINTS> {
         }
         let interval = interval_ticks_ceil(self.timer_hz, u64::from(rate_steps_per_s) << 8)
             .ok_or(PlanError::RateOutOfRange)?;
-        let start = u64::from(self.start_stop_interval_ticks());
-        let cruise = u64::from(self.cruise_interval_ticks());
-        if interval > start || interval < cruise {
+        if interval > u64::from(self.start_interval) || interval < u64::from(self.cruise_interval) {
             return Err(PlanError::RateOutOfRange);
         }
         u16::try_from(interval).map_err(|_| PlanError::RateOutOfRange)
@@ -420,13 +531,15 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// One `u64` division and a scan of the table; not for every step.
     pub fn try_set_speed(&mut self, rate_steps_per_s: u32) -> Result<(), PlanError> {
         let interval = self.interval_for_rate(rate_steps_per_s)?;
+        let remaining = self.remaining();
         self.level_cap = self.level_for_interval(interval);
+        self.plan(remaining);
         Ok(())
     }
 
     /// Declares that the motor already runs at `rate_steps_per_s` in `direction` (handing over
-    /// a running motor): the next steps continue from the ramp index of that rate. Set the
-    /// target first; a target that is too close is passed and approached from the other side.
+    /// a running motor): the next steps continue from the ramp index of that rate towards the
+    /// target. A target too close to stop at is passed and approached from the other side.
     ///
     /// # Units
     ///
@@ -446,15 +559,14 @@ impl<const POINTS: usize> Planner<POINTS> {
         direction: Direction,
     ) -> Result<(), PlanError> {
         let interval = self.interval_for_rate(rate_steps_per_s)?;
-        let remaining = self.remaining();
+        let mut remaining = self.remaining();
         self.seek(self.level_for_interval(interval));
-        if direction == self.direction {
-            self.set_remaining(remaining);
-        } else {
-            self.set_remaining(remaining.wrapping_neg());
+        if direction != self.direction {
+            remaining = remaining.wrapping_neg();
             self.direction = direction;
         }
         self.last_interval = if self.level == 0 { 0 } else { self.interval };
+        self.plan(remaining);
         Ok(())
     }
 
@@ -463,6 +575,10 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// # Units
     ///
     /// Steps; within `i32::MAX` of the current position.
+    ///
+    /// # Cost
+    ///
+    /// A few 32-bit operations; not for every step.
     pub fn move_to(&mut self, target_steps: i32) {
         self.move_by(target_steps.wrapping_sub(self.target));
     }
@@ -479,20 +595,24 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Wrapping, like the position.
     pub fn move_by(&mut self, distance_steps: i32) {
         self.target = self.target.wrapping_add(distance_steps);
-        self.margin = match self.direction {
-            Direction::Forward => self.margin.wrapping_add(distance_steps),
-            Direction::Backward => self.margin.wrapping_sub(distance_steps),
+        let remaining = match self.direction {
+            Direction::Forward => self.remaining().wrapping_add(distance_steps),
+            Direction::Backward => self.remaining().wrapping_sub(distance_steps),
         };
+        self.plan(remaining);
     }
 
     /// Stops as soon as the ramp allows: the target becomes the position where deceleration
     /// from the current speed ends.
     pub fn stop(&mut self) {
-        // Braking takes exactly `level` steps: make that the distance left, margin 0.
-        self.move_by(match self.direction {
-            Direction::Forward => self.margin.wrapping_neg(),
-            Direction::Backward => self.margin,
-        });
+        // Braking takes exactly `j` steps.
+        let braking = i32::from(self.level);
+        let shift = braking.wrapping_sub(self.remaining());
+        self.target = match self.direction {
+            Direction::Forward => self.target.wrapping_add(shift),
+            Direction::Backward => self.target.wrapping_sub(shift),
+        };
+        self.plan(braking);
     }
 
     /// Renames the current position to `position_steps` (e.g. after homing); the target moves
@@ -533,7 +653,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// returns `None`.
     #[must_use]
     pub fn is_idle(&self) -> bool {
-        self.level == 0 && self.margin == 0
+        self.phase == Phase::Rest
     }
 
     /// The interval of the last step returned, `None` before the first step and once stopped.
