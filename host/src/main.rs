@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use emr_host::adc::AdcKind;
+use emr_host::client::{self, Endpoint, Scanner, Transport};
+use emr_proto::{ResetCause, StatusFlags};
 use emr_host::calibration::{self, ReadingUnit};
 use emr_host::fit::{self, Fit};
 use emr_host::image::{BankAssignment, build_eeprom};
@@ -31,6 +33,42 @@ enum Command {
     Train(TrainArgs),
     /// Build a complete 32 KiB EEPROM from network images.
     Eeprom(EepromArgs),
+    /// Ask the module for its status: firmware version, MCU, state, reset cause, image slots.
+    Status(StatusArgs),
+}
+
+/// How to reach the module: exactly one of `--port` and `--sim`.
+#[derive(clap::Args)]
+#[group(required = true, multiple = false)]
+struct ConnectArgs {
+    /// Serial port of a real module (e.g. /dev/ttyUSB0).
+    #[arg(long)]
+    port: Option<String>,
+    /// The simulated module: the firmware ELF running in simavr.
+    #[arg(long)]
+    sim: bool,
+}
+
+/// Options of the simulated module.
+#[derive(clap::Args)]
+struct SimArgs {
+    /// MCU of the simulated module: atmega328p, atmega16 or atmega32.
+    #[arg(long, default_value = "atmega328p")]
+    mcu: String,
+    /// Firmware ELF for the simulator (default: the one `cargo xtask firmware` builds).
+    #[arg(long)]
+    firmware: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct StatusArgs {
+    #[command(flatten)]
+    connect: ConnectArgs,
+    #[command(flatten)]
+    sim: SimArgs,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -121,6 +159,7 @@ fn main() -> Result<()> {
         Command::Fit(args) => fit(&args),
         Command::Train(args) => train(&args),
         Command::Eeprom(args) => eeprom(&args),
+        Command::Status(args) => status(&args),
     }
 }
 
@@ -278,5 +317,74 @@ fn eeprom(args: &EepromArgs) -> Result<()> {
     }
     let memory = build_eeprom(&banks, None)?;
     std::fs::write(&args.out, memory).with_context(|| format!("writing {}", args.out.display()))?;
+    Ok(())
+}
+
+fn connect(connect: &ConnectArgs, sim: &SimArgs) -> Result<Scanner<Box<dyn Transport>>> {
+    let endpoint = match (&connect.port, connect.sim) {
+        (Some(port), _) => Endpoint::Serial(port.clone()),
+        (None, true) => Endpoint::Avr { mcu: sim.mcu.clone(), firmware: sim.firmware.clone() },
+        (None, false) => bail!("say where the module is: --port PORT or --sim"),
+    };
+    let mut scanner = Scanner::new(client::open(&endpoint)?);
+    if connect.sim {
+        // The simulated module starts with the program: wait for its readiness event.
+        scanner.wait_ready(std::time::Duration::from_millis(500))?;
+    }
+    Ok(scanner)
+}
+
+fn status(args: &StatusArgs) -> Result<()> {
+    let mut scanner = connect(&args.connect, &args.sim)?;
+    let status = scanner.status()?;
+    let version = status.firmware_version.map(|v| v.to_string()).join(".");
+    let resets: Vec<&str> = [
+        (ResetCause::POWER_ON, "power-on"),
+        (ResetCause::EXTERNAL, "external"),
+        (ResetCause::BROWN_OUT, "brown-out"),
+        (ResetCause::WATCHDOG, "watchdog"),
+    ]
+    .into_iter()
+    .filter(|(flag, _)| status.reset_cause.contains(*flag))
+    .map(|(_, name)| name)
+    .collect();
+    let flags: Vec<&str> = [
+        (StatusFlags::EEPROM_PRESENT, "eeprom-present"),
+        (StatusFlags::EEPROM_UNLOCKED, "eeprom-unlocked"),
+        (StatusFlags::OPTIONS_LOADED, "options-loaded"),
+        (StatusFlags::FAULT_LATCHED, "fault-latched"),
+        (StatusFlags::SCAN_AVAILABLE, "scan-available"),
+        (StatusFlags::EEPROM_WRITE_PROTECTED, "eeprom-write-protected"),
+    ]
+    .into_iter()
+    .filter(|(flag, _)| status.flags.contains(*flag))
+    .map(|(_, name)| name)
+    .collect();
+    let slots: Vec<String> = status.slots.iter().map(|s| format!("{s:?}")).collect();
+    if args.json {
+        let value = serde_json::json!({
+            "protocol_version": status.protocol_version,
+            "firmware_version": version,
+            "mcu": status.mcu.name(),
+            "state": status.state.name(),
+            "reset_cause": resets,
+            "flags": flags,
+            "uptime_ms": status.uptime_ms,
+            "last_error": status.last_error,
+            "slots": slots,
+        });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!("firmware {version} on {} (protocol {})", status.mcu.name(), status.protocol_version);
+        println!("state    {}", status.state.name());
+        println!("uptime   {} ms, last reset: {}", status.uptime_ms, resets.join(", "));
+        println!("flags    {}", if flags.is_empty() { "none".to_string() } else { flags.join(", ") });
+        let valid = status.slots.iter().filter(|s| s.is_valid()).count();
+        println!("images   {valid} of 32 inputs have a valid network image");
+        if status.last_error != 0 {
+            let name = emr_proto::ErrorCode::from_byte(status.last_error).map_or("?", |c| c.name());
+            println!("last error sent: {} ({name})", status.last_error);
+        }
+    }
     Ok(())
 }

@@ -39,6 +39,52 @@ pub trait Transport {
     fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
 }
 
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn send_frame(&mut self, raw: &[u8]) -> Result<(), TransportError> {
+        (**self).send_frame(raw)
+    }
+
+    fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        (**self).receive_frame(timeout)
+    }
+}
+
+/// Where the module is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Endpoint {
+    /// A serial port (`/dev/ttyUSB0`, `COM3`).
+    Serial(String),
+    /// The firmware ELF for `mcu` in simavr (`emr-avrsim`; needs the `avr` feature).
+    Avr {
+        /// simavr's MCU name: `atmega328p`, `atmega16` or `atmega32`.
+        mcu: String,
+        /// The ELF; the one `cargo xtask firmware` builds when `None`.
+        firmware: Option<std::path::PathBuf>,
+    },
+}
+
+/// Opens the transport to `endpoint`.
+///
+/// # Errors
+/// [`TransportError`] when the port or the simulator cannot be opened, or the simulator was
+/// not built into this program.
+pub fn open(endpoint: &Endpoint) -> Result<Box<dyn Transport>, TransportError> {
+    match endpoint {
+        Endpoint::Serial(port) => Ok(Box::new(serial::SerialTransport::open(port)?)),
+        #[cfg(feature = "avr")]
+        Endpoint::Avr { mcu, firmware } => {
+            let mcu = emr_avrsim::Mcu::from_name(mcu)
+                .ok_or_else(|| TransportError::Simulator(format!("unknown MCU `{mcu}`: atmega328p, atmega16 or atmega32")))?;
+            let elf = firmware.clone().unwrap_or_else(|| sim::default_firmware(mcu));
+            Ok(Box::new(sim::SimTransport::boot(mcu, &elf)?))
+        }
+        #[cfg(not(feature = "avr"))]
+        Endpoint::Avr { .. } => Err(TransportError::Simulator(
+            "this `emr` was built without the AVR simulator: rebuild with `--features avr`".into(),
+        )),
+    }
+}
+
 /// A failure of the link itself.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
@@ -468,9 +514,12 @@ mod tests {
         let mut scanner = Scanner::new(Loopback::new());
         scanner.transport_mut().damage_responses = 1;
         let report = scanner.faults().unwrap();
-        // The module answered the retransmission from its buffer: it counted one request only.
-        assert_eq!(report.frames_ok, 2, "the first request and its retransmission");
-        assert_eq!(scanner.seq, 1);
+        // The retransmission was answered from the module's buffer: the bytes are those built
+        // when the request was first executed.
+        assert_eq!(report.frames_ok, 1);
+        assert_eq!(scanner.seq, 1, "both attempts carried sequence number 1");
+        // The module received both frames, and executes the next request anew.
+        assert_eq!(scanner.faults().unwrap().frames_ok, 3);
     }
 
     #[test]
