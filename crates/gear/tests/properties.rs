@@ -1,4 +1,5 @@
 //! Property tests of the gear maths against exact `i128` oracles (seeded, reproducible).
+#![allow(clippy::unwrap_used, clippy::panic, clippy::expect_used)] // Reason: test code.
 
 use emr_gear::{Drive, GearError, GearTrain, Motor, Ratio, Stage, StepAccumulator, StepMode, gcd};
 use proptest::prelude::*;

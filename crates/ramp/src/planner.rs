@@ -268,29 +268,54 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Constant: 8/16-bit additions and comparisons only (see the crate docs for the measured
     /// AVR cycles).
     pub fn next_interval(&mut self) -> Option<Step> {
-        let interval = match self.phase {
-            Phase::Accelerate => {
-                let interval = self.interval;
-                self.step_up();
-                interval
-            }
-            Phase::Cruise => self.interval,
-            Phase::Decelerate => {
-                self.step_down();
-                self.interval
-            }
+        // One straight-line routine per part keeps the registers each one saves few.
+        match self.phase {
+            Phase::Accelerate => self.accelerate_step(),
+            Phase::Cruise => self.cruise_step(),
+            Phase::Decelerate => self.decelerate_step(),
             Phase::Rest => {
                 self.last_interval = 0;
-                return None;
+                None
             }
-        };
-        let direction = self.direction;
+        }
+    }
+
+    #[inline(never)]
+    fn accelerate_step(&mut self) -> Option<Step> {
+        let interval = self.interval;
+        self.step_up();
+        self.finish(interval)
+    }
+
+    #[inline(never)]
+    fn cruise_step(&mut self) -> Option<Step> {
+        self.finish(self.interval)
+    }
+
+    #[inline(never)]
+    fn decelerate_step(&mut self) -> Option<Step> {
+        self.step_down();
+        self.finish(self.interval)
+    }
+
+    /// Counts the part down and returns the step.
+    #[inline(always)]
+    fn finish(&mut self, interval: u16) -> Option<Step> {
+        self.last_interval = interval;
+        let step = Step { interval_ticks: interval, direction: self.direction };
         self.phase_left = self.phase_left.wrapping_sub(1);
         if self.phase_left == 0 {
-            self.advance();
+            return self.advance_after(step);
         }
-        self.last_interval = interval;
-        Some(Step { interval_ticks: interval, direction })
+        Some(step)
+    }
+
+    /// [`advance`](Self::advance), then `step`: a separate call so that the common path keeps
+    /// nothing across it.
+    #[inline(never)]
+    fn advance_after(&mut self, step: Step) -> Option<Step> {
+        self.advance();
+        Some(step)
     }
 
     /// Starts the next non-empty part of the plan (reversing after a brake if planned). The
@@ -388,8 +413,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     }
 
     /// `j → j + 1`; the plan guarantees `j < J`.
-    // Out of line: inlined, its registers would be saved on every step, cruising too.
-    #[inline(never)]
+    #[inline(always)]
     fn step_up(&mut self) {
         let index = usize::from(self.segment);
         let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) else {
@@ -413,19 +437,32 @@ impl<const POINTS: usize> Planner<POINTS> {
     }
 
     /// `j → j − 1`; the plan guarantees `j > 0`.
-    #[inline(never)]
+    #[inline(always)]
     fn step_down(&mut self) {
-        let mut index = usize::from(self.segment);
-        if self.level == self.segment_at(index).start {
-            // On a support point: continue at the end of the previous segment, where the
-            // accumulator is 0.
-            index = index.wrapping_sub(1);
-            self.segment = self.segment.wrapping_sub(1);
-            self.error = 0;
+        let index = usize::from(self.segment);
+        match self.segments.get(index..index.wrapping_add(2)) {
+            Some(&[segment, next]) if self.level != segment.start => self.walk_down(segment, next),
+            // On a support point (the top one has no next entry).
+            _ => self.step_down_across(),
         }
-        let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) else {
-            return;
-        };
+    }
+
+    /// `j → j − 1` from a support point: continue at the end of the previous segment, where
+    /// the accumulator is 0.
+    #[cold]
+    #[inline(never)]
+    fn step_down_across(&mut self) {
+        self.segment = self.segment.wrapping_sub(1);
+        self.error = 0;
+        let index = usize::from(self.segment);
+        if let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) {
+            self.walk_down(segment, next);
+        }
+    }
+
+    /// Undoes one [`step_up`](Self::step_up) within `segment`.
+    #[inline(always)]
+    fn walk_down(&mut self, segment: Segment, next: Segment) {
         self.interval = self.interval.wrapping_add(segment.quotient);
         if self.error < segment.remainder {
             let headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);

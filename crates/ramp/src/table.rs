@@ -64,9 +64,10 @@ impl Shape {
     fn duration_s(self) -> (u64, u64) {
         match self {
             Self::Linear { delta, accel, .. } => (delta, accel),
-            Self::SCurve { delta, accel, .. } => (delta.saturating_mul(3), accel.saturating_mul(2)),
+            // Δ <= 2^20 and a <= 2^32: no product wraps.
+            Self::SCurve { delta, accel, .. } => (delta.wrapping_mul(3), accel.wrapping_mul(2)),
             Self::Exponential { tau_ms, .. } => {
-                (tau_ms.saturating_mul(u64::from(EXP_HORIZON_TAU)), 1000)
+                (tau_ms.wrapping_mul(u64::from(EXP_HORIZON_TAU)), 1000)
             }
         }
     }
@@ -77,45 +78,51 @@ impl Shape {
     ///
     /// Every product and quotient is floored; `x` and `n` are monotone in `u`.
     ///
+    /// # Overflow
+    ///
+    /// Products wrap, and none can: with rates up to [`MAX_RATE_STEPS_PER_S`] (2^20, checked
+    /// before), `u ≤ 2^16`, accelerations up to `u32::MAX` and `τ` up to `u16::MAX` ms, the
+    /// largest product (`3Δ · (n_s·u + Δ·∫s)` of the S-curve) is below 2^59. Wrapping, not
+    /// `checked_mul`: a checked 64-bit product is a 128-bit multiplication inline on AVR, and
+    /// would multiply the flash size of the setup. Subtractions and divisions stay checked.
+    ///
     /// # Errors
     ///
-    /// `None` on overflow; not reachable for rates up to [`MAX_RATE_STEPS_PER_S`] (2^20),
-    /// accelerations up to `u32::MAX` and `τ` up to `u16::MAX` ms: the largest product is below
-    /// 2^60.
+    /// `None` if a checked subtraction or division fails (not reachable for valid parameters).
     pub(crate) fn eval(self, u_q16: u32) -> Option<(u64, u64)> {
         let u = u64::from(u_q16.min(UNIT_Q16));
         match self {
             Self::Linear { start, delta, accel } => {
                 // n − n_s = Δ·u; x = (n² − n_s²) / 2a = (n − n_s)(n + n_s) / 2a.
-                let gain_q8 = delta.checked_mul(u)? >> 8;
+                let gain_q8 = delta.wrapping_mul(u) >> 8;
                 let rate_q8 = (start << 8).checked_add(gain_q8)?;
                 let sum_q8 = (start << 9).checked_add(gain_q8)?;
-                let x_q8 = gain_q8.checked_mul(sum_q8)?.checked_div(accel.checked_mul(2 << 8)?)?;
+                let x_q8 = gain_q8.wrapping_mul(sum_q8).checked_div(accel.wrapping_mul(2 << 8))?;
                 Some((x_q8, rate_q8))
             }
             Self::SCurve { start, delta, accel } => {
                 // s(u) = 3u² − 2u³, ∫s = u³ − u⁴/2, T = 1.5·Δ / a.
-                let u2 = u.checked_mul(u)? >> 16;
-                let u3 = u2.checked_mul(u)? >> 16;
-                let u4 = u3.checked_mul(u)? >> 16;
-                let shape = u2.checked_mul(3)?.checked_sub(u3.checked_mul(2)?)?;
+                let u2 = u.wrapping_mul(u) >> 16;
+                let u3 = u2.wrapping_mul(u) >> 16;
+                let u4 = u3.wrapping_mul(u) >> 16;
+                let shape = u2.wrapping_mul(3).checked_sub(u3.wrapping_mul(2))?;
                 let area = u3.checked_sub(u4 >> 1)?;
-                let rate_q8 = (start << 8).checked_add(delta.checked_mul(shape)? >> 8)?;
+                let rate_q8 = (start << 8).checked_add(delta.wrapping_mul(shape) >> 8)?;
                 // x = T·(n_s·u + Δ·∫s) = 3Δ·(n_s·u + Δ·∫s) / 2a, with u and ∫s in Q16.
-                let inner_q16 = start.checked_mul(u)?.checked_add(delta.checked_mul(area)?)?;
+                let inner_q16 = start.wrapping_mul(u).checked_add(delta.wrapping_mul(area))?;
                 let x_q8 = inner_q16
-                    .checked_mul(delta.checked_mul(3)?)?
-                    .checked_div(accel.checked_mul(2 << 8)?)?;
+                    .wrapping_mul(delta.wrapping_mul(3))
+                    .checked_div(accel.wrapping_mul(2 << 8))?;
                 Some((x_q8, rate_q8))
             }
             Self::Exponential { target, delta, tau_ms } => {
                 // v = t/τ; n = n_0 − Δ·e^{−v}; x = τ·(n_0·v − Δ·(1 − e^{−v})).
-                let v_q16 = u.checked_mul(u64::from(EXP_HORIZON_TAU))?;
+                let v_q16 = u.wrapping_mul(u64::from(EXP_HORIZON_TAU));
                 let decay_q31 = exp_neg_q31(u32::try_from(v_q16).ok()?);
-                let rate_q8 = (target << 8).checked_sub(delta.checked_mul(decay_q31)? >> 23)?;
-                let charged_q16 = delta.checked_mul(ONE_Q31.checked_sub(decay_q31)?)? >> 15;
-                let inner_q16 = target.checked_mul(v_q16)?.saturating_sub(charged_q16);
-                let x_q8 = inner_q16.checked_mul(tau_ms)?.checked_div(1000 << 8)?;
+                let rate_q8 = (target << 8).checked_sub(delta.wrapping_mul(decay_q31) >> 23)?;
+                let charged_q16 = delta.wrapping_mul(ONE_Q31.checked_sub(decay_q31)?) >> 15;
+                let inner_q16 = target.wrapping_mul(v_q16).saturating_sub(charged_q16);
+                let x_q8 = inner_q16.wrapping_mul(tau_ms).checked_div(1000 << 8)?;
                 Some((x_q8, rate_q8))
             }
         }
@@ -197,10 +204,10 @@ impl Builder {
             // |x − target| is below one step after the bisection; clamp for safety.
             let miss_q8 = target_q8.saturating_sub(x_q8).clamp(-1024, 1024);
             // du = Δx / (n·T), in Q16: Δx_q8 · 2^16 · T_den / (n_q8 · T_num).
-            let numerator = signed_mul(miss_q8 << 16, duration_denominator);
-            let denominator = rate_q8.checked_mul(duration_numerator);
-            let (Some(numerator), Some(denominator)) = (numerator, denominator) else { break };
-            let denominator = i64::try_from(denominator).map_err(|_| PlanError::Overflow)?;
+            // |Δx_q8 · 2^16| <= 2^26 times T_den <= 2^33 (2·a of the S-curve), and
+            // n_q8 <= 2^28 times T_num <= 2^22 (3Δ): both products are below 2^60.
+            let numerator = (miss_q8 << 16).wrapping_mul(signed(duration_denominator)?);
+            let denominator = signed(rate_q8.wrapping_mul(duration_numerator))?;
             let change = numerator.checked_div(denominator).unwrap_or(0);
             let moved =
                 i64::from(u_q16).saturating_add(change).clamp(i64::from(low), i64::from(high));
@@ -254,9 +261,9 @@ impl Builder {
     }
 }
 
-/// `value · factor` for a signed value and an unsigned factor, `None` on overflow.
-fn signed_mul(value: i64, factor: u64) -> Option<i64> {
-    value.checked_mul(i64::try_from(factor).ok()?)
+/// `value` as `i64`, [`PlanError::Overflow`] if it does not fit.
+fn signed(value: u64) -> Result<i64, PlanError> {
+    i64::try_from(value).map_err(|_| PlanError::Overflow)
 }
 
 /// The planner's interval at `point.step` on the chord `a–b`, compared with the curve.
@@ -266,7 +273,8 @@ fn chord_error_q16(a: Point, b: Point, point: Point) -> u64 {
     let offset = u64::from(point.step.saturating_sub(a.step));
     // Exactly what the planner's Bresenham walk yields: c_a − floor(drop·offset / length).
     let chord = u64::from(a.interval_ticks)
-        .saturating_sub(drop.saturating_mul(offset).checked_div(length).unwrap_or(0));
+        // drop and offset are below 2^16: the product cannot wrap.
+        .saturating_sub(drop.wrapping_mul(offset).checked_div(length).unwrap_or(0));
     let actual = u64::from(point.interval_ticks);
     let difference = chord.abs_diff(actual);
     if difference <= 1 { 0 } else { (difference << 16).checked_div(actual).unwrap_or(u64::MAX) }

@@ -1,4 +1,5 @@
 //! How closely the table-walked ramps follow the ideal curves (`f64` oracles).
+#![allow(clippy::unwrap_used, clippy::panic, clippy::expect_used)] // Reason: test code.
 
 use emr_ramp::{Params, Planner, Profile};
 

@@ -1,4 +1,5 @@
 //! Property tests of the ramp planner's invariants (seeded, reproducible).
+#![allow(clippy::unwrap_used, clippy::panic, clippy::expect_used)] // Reason: test code.
 
 use emr_ramp::{Direction, Params, PlanError, Planner, Profile, Step};
 use proptest::prelude::*;
