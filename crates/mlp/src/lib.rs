@@ -472,6 +472,7 @@ pub struct Network {
     code_max: u16,
     layers: [Layer; MAX_LAYERS],
     offsets: [u16; MAX_LAYERS],
+    stages: [Stage; MAX_LAYERS],
     layer_count: u8,
     weight_bytes: u16,
 }
@@ -513,6 +514,7 @@ impl Network {
         let mut checked =
             [Layer::new(1, 1, Activation::Identity, WeightWidth::I8, 0, 0); MAX_LAYERS];
         let mut offsets = [0_u16; MAX_LAYERS];
+        let mut stages = [Stage::IDENTITY; MAX_LAYERS];
         let mut previous = input.width();
         let mut offset: u16 = 0;
         for (index, layer) in layers.iter().enumerate() {
@@ -530,6 +532,7 @@ impl Network {
             let bytes = layer.weight_bytes().ok_or(TopologyError::TooManyWeights)?;
             checked[index] = *layer;
             offsets[index] = offset;
+            stages[index] = Stage::of(layer);
             offset = offset.checked_add(bytes).ok_or(TopologyError::TooManyWeights)?;
             previous = layer.outputs;
         }
@@ -554,6 +557,7 @@ impl Network {
             code_max,
             layers: checked,
             offsets,
+            stages,
             layer_count,
             weight_bytes: offset,
         })
@@ -597,17 +601,40 @@ impl Network {
 
     /// Converts one ADC code to a distance (steps 1–4 of the [crate] documentation).
     ///
+    /// This zeroes a fresh [`Scratch`] (128 bytes) per call; [`Network::forward_with`] reuses
+    /// one, which is what the firmware's hot path calls.
+    ///
     /// # Rounding
     /// Each layer rounds half up (towards +∞) in its output shift; accumulators saturate at the
     /// `i32` limits and pre-activations at the `i16` limits, and a scalar distance saturates at
     /// `u16::MAX` mm. A trained network stays far from every limit; the policy makes the result
     /// defined, and the same on every target, for any weights.
     pub fn forward(&self, weights: &impl WeightSource, code: u16) -> Output {
+        self.forward_with(weights, code, &mut Scratch::new())
+    }
+
+    /// [`Network::forward`] with caller-owned scratch buffers (no per-call initialisation).
+    ///
+    /// The result does not depend on what `scratch` held before.
+    ///
+    /// # Rounding
+    /// As [`Network::forward`].
+    pub fn forward_with(
+        &self,
+        weights: &impl WeightSource,
+        code: u16,
+        scratch: &mut Scratch,
+    ) -> Output {
         if code < self.code_min || code > self.code_max {
             return Output::OutOfRange;
         }
-        let last = self.evaluate(weights, code);
-        let values = last.as_slice();
+        if let (OutputEncoding::Scalar { unit_mm }, Some(value)) =
+            (self.output, self.run_scalar(weights, code))
+        {
+            let value = u16::try_from(value.max(0)).unwrap_or(0);
+            return Output::InRange { distance_mm: value.saturating_mul(u16::from(unit_mm)) };
+        }
+        let values = self.run(weights, code, scratch);
         match self.output {
             OutputEncoding::Scalar { unit_mm } => {
                 let value = values.first().copied().unwrap_or(0).max(0);
@@ -616,10 +643,12 @@ impl Network {
             }
             OutputEncoding::Bits { unit_mm } => {
                 let mut packed: u16 = 0;
-                for (bit, &value) in values.iter().enumerate() {
+                let mut bit: u16 = 1;
+                for &value in values {
                     if value != 0 {
-                        packed |= 1_u16.checked_shl(u32::try_from(bit).unwrap_or(16)).unwrap_or(0);
+                        packed |= bit;
                     }
+                    bit = bit.wrapping_shl(1);
                 }
                 if packed == 0 {
                     Output::OutOfRange
@@ -635,52 +664,217 @@ impl Network {
     /// # Rounding
     /// As [`Network::forward`].
     pub fn evaluate(&self, weights: &impl WeightSource, code: u16) -> Activations {
-        let mut current = [0_i16; MAX_WIDTH];
-        let mut next = [0_i16; MAX_WIDTH];
+        let mut scratch = Scratch::new();
+        let values = self.run(weights, code, &mut scratch);
+        let mut copy = [0_i16; MAX_WIDTH];
+        copy.iter_mut().zip(values).for_each(|(slot, &v)| *slot = v);
+        Activations { values: copy, len: u8::try_from(values.len()).unwrap_or(0) }
+    }
+
+    /// The layers, ping-ponging between the two scratch buffers; returns the last layer's
+    /// values (a slice of one buffer).
+    /// The scalar networks' shape, `1 → H → 1`, computed neuron by neuron without buffers:
+    /// each hidden value goes straight into the output's accumulator. The arithmetic, and
+    /// the order of the additions, are those of [`Network::run`] (the property tests compare
+    /// both with the same oracle). `None` for any other shape.
+    fn run_scalar(&self, weights: &impl WeightSource, code: u16) -> Option<i16> {
+        let InputEncoding::Scalar { shift } = self.input else { return None };
+        let [hidden, last] = self.layers() else { return None };
+        if hidden.inputs != 1 || last.outputs != 1 {
+            return None;
+        }
+        let (hidden_stage, last_stage) = (&self.stages[0], &self.stages[1]);
+        let shifted = u32::from(code).checked_shl(u32::from(shift)).unwrap_or(u32::MAX);
+        let x = i16::try_from(shifted).unwrap_or(i16::MAX);
+        let mut index = self.offsets[0];
+        let mut out_index = self.offsets[1];
+        let mut out = shift_left(i32::from(read_i16(weights, out_index)), last.bias_shift);
+        out_index = out_index.wrapping_add(2);
+        for _ in 0..hidden.outputs {
+            let mut acc = shift_left(i32::from(read_i16(weights, index)), hidden.bias_shift);
+            index = index.wrapping_add(2);
+            if x != 0 {
+                acc = match hidden.width {
+                    WeightWidth::I8 => {
+                        acc.wrapping_add(product(x, i16::from(weights.weight(index))))
+                    }
+                    WeightWidth::I16 => acc.saturating_add(product(x, read_i16(weights, index))),
+                };
+            }
+            index = index.wrapping_add(hidden.width.bytes());
+            let h = hidden_stage.finish(acc, hidden.output_shift);
+            if h != 0 {
+                out = match last.width {
+                    WeightWidth::I8 => {
+                        out.wrapping_add(product(h, i16::from(weights.weight(out_index))))
+                    }
+                    WeightWidth::I16 => {
+                        out.saturating_add(product(h, read_i16(weights, out_index)))
+                    }
+                };
+            }
+            out_index = out_index.wrapping_add(last.width.bytes());
+        }
+        Some(last_stage.finish(out, last.output_shift))
+    }
+
+    fn run<'s>(
+        &self,
+        weights: &impl WeightSource,
+        code: u16,
+        scratch: &'s mut Scratch,
+    ) -> &'s [i16] {
+        let Scratch { first, second } = scratch;
+        let (mut current, mut next) = (first, second);
         let mut width = usize::from(self.input.width());
-        let mut binary = false;
         match self.input {
             InputEncoding::Scalar { shift } => {
                 let shifted = u32::from(code).checked_shl(u32::from(shift)).unwrap_or(u32::MAX);
                 current[0] = i16::try_from(shifted).unwrap_or(i16::MAX);
             }
             InputEncoding::Bits { count } => {
-                binary = true;
-                for (bit, slot) in current.iter_mut().take(usize::from(count)).enumerate() {
-                    let mask = 1_u16.checked_shl(u32::try_from(bit).unwrap_or(16)).unwrap_or(0);
-                    *slot = i16::from(code & mask != 0);
+                let mut rest = code;
+                for slot in current.iter_mut().take(usize::from(count)) {
+                    *slot = i16::from(rest & 1 != 0);
+                    rest = rest.wrapping_shr(1);
                 }
             }
         }
-        for (layer, &offset) in self.layers().iter().zip(self.offsets.iter()) {
+        for ((layer, &offset), stage) in
+            self.layers().iter().zip(self.offsets.iter()).zip(self.stages.iter())
+        {
             let inputs = current.get(..width).unwrap_or(&[]);
             let mut index = offset;
             for slot in next.iter_mut().take(usize::from(layer.outputs)) {
                 let bias = read_i16(weights, index);
                 index = index.wrapping_add(2);
-                let mut acc = i32::from(bias).wrapping_shl(u32::from(layer.bias_shift));
-                for &x in inputs {
-                    let w = match layer.width {
-                        WeightWidth::I8 => i16::from(weights.weight(index)),
-                        WeightWidth::I16 => read_i16(weights, index),
-                    };
-                    index = index.wrapping_add(layer.width.bytes());
-                    acc = if binary {
-                        // 0/1 inputs: a sum of selected weights, no multiply (seed §6.6.3).
-                        if x != 0 { acc.saturating_add(i32::from(w)) } else { acc }
-                    } else {
-                        // |x·w| ≤ 2^30: the product never wraps.
-                        acc.saturating_add(i32::from(x).wrapping_mul(i32::from(w)))
-                    };
+                let mut acc = shift_left(i32::from(bias), layer.bias_shift);
+                match layer.width {
+                    WeightWidth::I8 => {
+                        // |bias << 15| ≤ 2^30 and 32 terms |x·w| ≤ 2^15·2^7 sum to < 2^28:
+                        // the sum cannot leave the i32 range, so no saturation is needed.
+                        for &x in inputs {
+                            if x != 0 {
+                                acc =
+                                    acc.wrapping_add(product(x, i16::from(weights.weight(index))));
+                            }
+                            index = index.wrapping_add(1);
+                        }
+                    }
+                    WeightWidth::I16 => {
+                        for &x in inputs {
+                            if x != 0 {
+                                acc = acc.saturating_add(product(x, read_i16(weights, index)));
+                            }
+                            index = index.wrapping_add(2);
+                        }
+                    }
                 }
-                let y = saturate_i16(shift_round(acc, layer.output_shift));
-                *slot = layer.activation.apply(y);
+                *slot = stage.finish(acc, layer.output_shift);
             }
             width = usize::from(layer.outputs);
-            binary = layer.activation.is_binary();
             core::mem::swap(&mut current, &mut next);
         }
-        Activations { values: current, len: u8::try_from(width).unwrap_or(0) }
+        current.get(..width).unwrap_or(&[])
+    }
+}
+
+/// A layer's output stage, precomputed by [`Network::try_new`]: the rounding constant and
+/// the clamp bounds that saturation to `i16` and the activation amount to together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Stage {
+    /// `2^(output_shift − 1)`, or 0 for no shift.
+    half: i32,
+    /// The activation's lower bound (saturation included).
+    low: i32,
+    /// The activation's upper bound (saturation included).
+    high: i32,
+    /// A step neuron: `1` if the rounded pre-activation is ≥ 0.
+    step: bool,
+}
+
+impl Stage {
+    const IDENTITY: Self =
+        Self { half: 0, low: i16::MIN as i32, high: i16::MAX as i32, step: false };
+
+    fn of(layer: &Layer) -> Self {
+        let half = if layer.output_shift == 0 {
+            0
+        } else {
+            shift_left(1, layer.output_shift.wrapping_sub(1))
+        };
+        let (low, high) = match layer.activation {
+            Activation::Identity | Activation::Step => (i16::MIN, i16::MAX),
+            Activation::Relu => (0, i16::MAX),
+            Activation::ClampedRelu { bits } => (0, low_mask(bits)),
+            Activation::HardTanh { bits } => {
+                let high = low_mask(bits);
+                (high.wrapping_neg().wrapping_sub(1), high)
+            }
+        };
+        Self {
+            half,
+            low: i32::from(low),
+            high: i32::from(high),
+            step: layer.activation == Activation::Step,
+        }
+    }
+
+    /// Rounds, saturates and activates: the same as
+    /// `activation.apply(saturate_i16(shift_round(acc, shift)))`, in one clamp.
+    #[inline(never)]
+    fn finish(&self, acc: i32, shift: u8) -> i16 {
+        let rounded =
+            if shift == 0 { acc } else { shift_right(acc.saturating_add(self.half), shift) };
+        if self.step {
+            return i16::from(rounded >= 0);
+        }
+        let clamped = if rounded < self.low {
+            self.low
+        } else if rounded > self.high {
+            self.high
+        } else {
+            rounded
+        };
+        // `clamped` lies in the i16 range: its two low bytes are its value.
+        let [low, high, _, _] = clamped.to_le_bytes();
+        i16::from_le_bytes([low, high])
+    }
+}
+
+/// `x · w` in `i32` (|x·w| ≤ 2^30, so it never wraps). A 0/1 input (the seed design's bits
+/// and steps) or a ±1 weight costs an addition, not a multiplication: the AVR has no 32-bit
+/// multiplier (seed §6.6.3: "binary inputs make a layer a sum of selected weights").
+fn product(x: i16, w: i16) -> i32 {
+    match (x, w) {
+        (1, _) => i32::from(w),
+        (_, 1) => i32::from(x),
+        (_, -1) => i32::from(x).wrapping_neg(),
+        _ => i32::from(x).wrapping_mul(i32::from(w)),
+    }
+}
+
+/// The two activation buffers of a forward pass (2 × [`MAX_WIDTH`] `i16`, 128 bytes).
+///
+/// The firmware keeps one (in a static or on the stack of its conversion loop) and passes it
+/// to [`Network::forward_with`], so a conversion does not spend cycles zeroing buffers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Scratch {
+    first: [i16; MAX_WIDTH],
+    second: [i16; MAX_WIDTH],
+}
+
+impl Scratch {
+    /// Zeroed buffers.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self { first: [0; MAX_WIDTH], second: [0; MAX_WIDTH] }
+    }
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -698,8 +892,57 @@ pub fn shift_round(acc: i32, shift: u8) -> i32 {
     if shift == 0 {
         return acc;
     }
-    let half = 1_i32.wrapping_shl(u32::from(shift.wrapping_sub(1)));
-    acc.saturating_add(half).wrapping_shr(u32::from(shift))
+    let half = shift_left(1, shift.wrapping_sub(1));
+    shift_right(acc.saturating_add(half), shift)
+}
+
+/// `value >> shift` (arithmetic, `shift` taken modulo 32), in byte steps first: the AVR has
+/// only one-bit shifts, and a variable 32-bit shift is a loop of four-instruction steps, while
+/// a shift by 8 or 16 is a register move.
+#[must_use]
+pub fn shift_right(value: i32, shift: u8) -> i32 {
+    if shift == 0 {
+        return value;
+    }
+    let mut value = value;
+    let mut shift = shift & 31;
+    if shift >= 16 {
+        value = value.wrapping_shr(16);
+        shift = shift.wrapping_sub(16);
+    }
+    if shift >= 8 {
+        value = value.wrapping_shr(8);
+        shift = shift.wrapping_sub(8);
+    }
+    while shift > 0 {
+        value = value.wrapping_shr(1);
+        shift = shift.wrapping_sub(1);
+    }
+    value
+}
+
+/// `value << shift` (wrapping, `shift` taken modulo 32), in byte steps first (see
+/// [`shift_right`]).
+#[must_use]
+pub fn shift_left(value: i32, shift: u8) -> i32 {
+    if shift == 0 {
+        return value;
+    }
+    let mut value = value;
+    let mut shift = shift & 31;
+    if shift >= 16 {
+        value = value.wrapping_shl(16);
+        shift = shift.wrapping_sub(16);
+    }
+    if shift >= 8 {
+        value = value.wrapping_shl(8);
+        shift = shift.wrapping_sub(8);
+    }
+    while shift > 0 {
+        value = value.wrapping_shl(1);
+        shift = shift.wrapping_sub(1);
+    }
+    value
 }
 
 /// Saturates an `i32` to the `i16` range.
