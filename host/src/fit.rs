@@ -1,7 +1,8 @@
 //! Calibration fits: a smooth voltage → distance function through measured pairs.
 //!
 //! Both fits use the falling branch only (the points from the highest voltage on, by
-//! distance), since one voltage has two distances around the near-side peak.
+//! distance), since one voltage has two distances around the near-side peak, and of it the
+//! points within the rated range (with a 5 % margin) when at least four are there.
 //!
 //! - [`FitMethod::SeedSeries`], the seed's method (§4.2.1): several subsets of support points;
 //!   through each, the series expansion that interpolates them exactly; every coefficient
@@ -103,6 +104,16 @@ pub fn falling_branch(points: &[Measurement]) -> Vec<Measurement> {
     sorted.split_off(peak)
 }
 
+/// The falling-branch points within the rated range (5 % margin), or all of the falling
+/// branch if fewer than four are inside: the fit should be best where it will be used.
+fn fit_points(points: &[Measurement], rated_range_cm: (f64, f64)) -> Vec<Measurement> {
+    let branch = falling_branch(points);
+    let (low, high) = (rated_range_cm.0 * 0.95, rated_range_cm.1 * 1.05);
+    let inside: Vec<Measurement> =
+        branch.iter().copied().filter(|p| (low..=high).contains(&p.distance_cm)).collect();
+    if inside.len() >= 4 { inside } else { branch }
+}
+
 fn stats(fit: &mut Fit, points: &[Measurement]) {
     let errors: Vec<f64> = points.iter().map(|p| fit.eval_cm(p.volts) - p.distance_cm).collect();
     fit.max_abs_cm = errors.iter().fold(0.0_f64, |a, e| a.max(e.abs()));
@@ -121,7 +132,8 @@ pub fn fit_seed_series(
     points: &[Measurement],
     rated_range_cm: (f64, f64),
 ) -> Result<Fit, FitError> {
-    let branch = falling_branch(points);
+    let branch = fit_points(points, rated_range_cm);
+    let peak_volts = falling_branch(points).first().map_or(f64::INFINITY, |p| p.volts);
     let n = branch.len();
     if n < 3 {
         return Err(FitError::TooFewPoints(n));
@@ -156,7 +168,7 @@ pub fn fit_seed_series(
         max_abs_cm: 0.0,
         n_points: n,
         rated_range_cm,
-        peak_volts: branch[0].volts,
+        peak_volts,
     };
     stats(&mut fit, &branch);
     Ok(fit)
@@ -167,7 +179,8 @@ pub fn fit_seed_series(
 /// # Errors
 /// [`FitError`] for too few points or a degenerate system.
 pub fn fit_inverse(points: &[Measurement], rated_range_cm: (f64, f64)) -> Result<Fit, FitError> {
-    let branch = falling_branch(points);
+    let branch = fit_points(points, rated_range_cm);
+    let peak_volts = falling_branch(points).first().map_or(f64::INFINITY, |p| p.volts);
     let n = branch.len();
     if n < 3 {
         return Err(FitError::TooFewPoints(n));
@@ -196,7 +209,7 @@ pub fn fit_inverse(points: &[Measurement], rated_range_cm: (f64, f64)) -> Result
             max_abs_cm: 0.0,
             n_points: n,
             rated_range_cm,
-            peak_volts: branch[0].volts,
+            peak_volts,
         };
         stats(&mut fit, &branch);
         Some(fit)
