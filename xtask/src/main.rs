@@ -372,7 +372,7 @@ fn test_all() -> Result<()> {
             .env("RUSTFLAGS", "-D warnings"),
     )?;
     step("docs");
-    status(cargo_host(&["doc", "--workspace", "--no-deps"]).env("RUSTDOCFLAGS", "-D warnings"))?;
+    status(cargo_host(&["doc", "--workspace", "--no-deps", "--all-features"]).env("RUSTDOCFLAGS", "-D warnings"))?;
     let toolchain = Toolchain::detect()?;
     step("avr-check");
     avr_check(&toolchain)?;

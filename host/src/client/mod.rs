@@ -7,7 +7,7 @@
 //! longer than its timeout per attempt.
 //!
 //! Transports: [`serial::SerialTransport`] (a UART, e.g. `/dev/ttyUSB0`) and, with the `avr`
-//! feature, [`sim::SimTransport`] (the firmware running in simavr).
+//! feature, `sim::SimTransport` (the firmware running in simavr).
 
 pub mod serial;
 #[cfg(feature = "avr")]
@@ -73,8 +73,11 @@ pub fn open(endpoint: &Endpoint) -> Result<Box<dyn Transport>, TransportError> {
         Endpoint::Serial(port) => Ok(Box::new(serial::SerialTransport::open(port)?)),
         #[cfg(feature = "avr")]
         Endpoint::Avr { mcu, firmware } => {
-            let mcu = emr_avrsim::Mcu::from_name(mcu)
-                .ok_or_else(|| TransportError::Simulator(format!("unknown MCU `{mcu}`: atmega328p, atmega16 or atmega32")))?;
+            let mcu = emr_avrsim::Mcu::from_name(mcu).ok_or_else(|| {
+                TransportError::Simulator(format!(
+                    "unknown MCU `{mcu}`: atmega328p, atmega16 or atmega32"
+                ))
+            })?;
             let elf = firmware.clone().unwrap_or_else(|| sim::default_firmware(mcu));
             Ok(Box::new(sim::SimTransport::boot(mcu, &elf)?))
         }
@@ -111,7 +114,9 @@ pub enum ClientError {
     #[error(transparent)]
     Transport(#[from] TransportError),
     /// No usable response arrived, after every attempt.
-    #[error("no response from the module to `{opcode}` after {attempts} attempts of {timeout_ms} ms (is it connected and powered?)")]
+    #[error(
+        "no response from the module to `{opcode}` after {attempts} attempts of {timeout_ms} ms (is it connected and powered?)"
+    )]
     Timeout {
         /// The request's opcode.
         opcode: char,
@@ -224,7 +229,14 @@ pub struct Scanner<T: Transport> {
 impl<T: Transport> Scanner<T> {
     /// A client on `transport`, with a 500 ms timeout and three attempts per request.
     pub fn new(transport: T) -> Self {
-        Self { transport, seq: 0, timeout: Duration::from_millis(500), attempts: 3, restarts_seen: 0, last_ready: None }
+        Self {
+            transport,
+            seq: 0,
+            timeout: Duration::from_millis(500),
+            attempts: 3,
+            restarts_seen: 0,
+            last_ready: None,
+        }
     }
 
     /// Sets the time to wait for each attempt's response.
@@ -278,13 +290,21 @@ impl<T: Transport> Scanner<T> {
         }
         match (self.restarts_seen > before, self.last_ready) {
             (true, Some(status)) => Ok(status),
-            _ => Err(ClientError::Timeout { opcode: '!', attempts: 1, timeout_ms: duration_ms(timeout) }),
+            _ => Err(ClientError::Timeout {
+                opcode: '!',
+                attempts: 1,
+                timeout_ms: duration_ms(timeout),
+            }),
         }
     }
 
     fn note_event(&mut self, frame: &[u8]) -> bool {
         match ResponseFrame::parse(frame) {
-            Ok(ResponseFrame { seq: EVENT_SEQ, op: opcode::READY, outcome: Ok(Response::Status(status)) }) => {
+            Ok(ResponseFrame {
+                seq: EVENT_SEQ,
+                op: opcode::READY,
+                outcome: Ok(Response::Status(status)),
+            }) => {
                 self.restarts_seen += 1;
                 self.last_ready = Some(status);
                 true
@@ -307,25 +327,35 @@ impl<T: Transport> Scanner<T> {
         let seq = self.next_seq();
         let op = request.opcode();
         let mut raw = [0u8; MAX_FRAME_LEN];
-        let len = RequestFrame { seq, request }.emit(&mut raw).map_err(|_| ClientError::Unexpected {
-            opcode: char::from(op),
-            what: "request does not fit a frame".into(),
-        })?;
+        let len =
+            RequestFrame { seq, request }.emit(&mut raw).map_err(|_| ClientError::Unexpected {
+                opcode: char::from(op),
+                what: "request does not fit a frame".into(),
+            })?;
         for _attempt in 0..self.attempts {
             self.transport.send_frame(&raw[..len])?;
             match self.await_response(seq)? {
                 Some(Ok(reply)) => return Ok(reply),
                 Some(Err(reply)) if reply.code == ErrorCode::BadCrc => {} // damaged on the way: again
-                Some(Err(reply)) => return Err(ClientError::Refused { opcode: char::from(op), reply }),
+                Some(Err(reply)) => {
+                    return Err(ClientError::Refused { opcode: char::from(op), reply });
+                }
                 None => {} // lost or damaged: again, with the same number
             }
         }
-        Err(ClientError::Timeout { opcode: char::from(op), attempts: self.attempts, timeout_ms: duration_ms(self.timeout) })
+        Err(ClientError::Timeout {
+            opcode: char::from(op),
+            attempts: self.attempts,
+            timeout_ms: duration_ms(self.timeout),
+        })
     }
 
     /// Waits for the response numbered `seq`; `None` when it did not come in time or came
     /// damaged.
-    fn await_response(&mut self, seq: u8) -> Result<Option<Result<Reply, ErrorReply>>, ClientError> {
+    fn await_response(
+        &mut self,
+        seq: u8,
+    ) -> Result<Option<Result<Reply, ErrorReply>>, ClientError> {
         let deadline = std::time::Instant::now() + self.timeout;
         loop {
             let left = deadline.saturating_duration_since(std::time::Instant::now());
@@ -397,7 +427,11 @@ impl<T: Transport> Scanner<T> {
     ///
     /// # Errors
     /// As [`Scanner::request`].
-    pub fn motor(&mut self, motor: MotorId, command: MotorCommand) -> Result<MotorStatus, ClientError> {
+    pub fn motor(
+        &mut self,
+        motor: MotorId,
+        command: MotorCommand,
+    ) -> Result<MotorStatus, ClientError> {
         match self.request(Request::Motor(motor, command))?.response() {
             Response::Motor(status) => Ok(status),
             other => Err(unexpected(char::from(motor.opcode()), &other)),

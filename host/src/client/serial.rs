@@ -26,7 +26,12 @@ impl SerialTransport {
             .timeout(Duration::from_millis(20))
             .open()
             .map_err(|e| TransportError::Serial { port: port.into(), message: e.to_string() })?;
-        Ok(Self { port: serial, name: port.into(), collector: FrameCollector::default(), pending: Default::default() })
+        Ok(Self {
+            port: serial,
+            name: port.into(),
+            collector: FrameCollector::default(),
+            pending: Default::default(),
+        })
     }
 
     fn error(&self, error: &dyn std::fmt::Display) -> TransportError {

@@ -34,7 +34,10 @@ impl SimTransport {
     /// [`TransportError::Simulator`] when the ELF cannot be loaded.
     pub fn boot(mcu: Mcu, elf: &Path) -> Result<Self, TransportError> {
         let mut avr = Avr::load(mcu, elf).map_err(|e| {
-            TransportError::Simulator(format!("{e} (build it with `cargo xtask firmware --mcu {}`)", mcu.name()))
+            TransportError::Simulator(format!(
+                "{e} (build it with `cargo xtask firmware --mcu {}`)",
+                mcu.name()
+            ))
         })?;
         avr.attach_twi(Box::new(Eeprom24c256::new(emr_module_eeprom_address())));
         Ok(Self { avr, collector: FrameCollector::default(), pending: VecDeque::new() })
@@ -57,7 +60,8 @@ impl Transport for SimTransport {
     }
 
     fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let cycles = Avr::ms_to_cycles(u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX).max(1));
+        let cycles =
+            Avr::ms_to_cycles(u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX).max(1));
         let deadline = self.avr.cycles().saturating_add(cycles);
         loop {
             let bytes = self.avr.uart_take();
