@@ -28,6 +28,19 @@ fn scalar_network_must_meet_the_accuracy_goal_on_every_model() {
             outcome.network.weights.len()
         );
         assert!(outcome.train_seconds <= 30.0, "{model}: {} s", outcome.train_seconds);
+        // The compiled form the module runs converts identically.
+        let pieces = emr_mlp::PiecewiseLinear::<33>::try_compile(
+            &outcome.network.header.network,
+            &emr_mlp::SliceWeights::new(&outcome.network.weights),
+        )
+        .unwrap_or_else(|| panic!("{model}: the scalar network must compile into pieces"));
+        for sample in &set.samples {
+            assert_eq!(
+                pieces.forward(sample.code),
+                outcome.network.forward(sample.code),
+                "{model}"
+            );
+        }
         // The image parses back and converts identically.
         let image = outcome.network.image().unwrap();
         let parsed = NetworkImage::new_checked(&image[..]).unwrap();

@@ -53,8 +53,11 @@
 use core::fmt;
 use core::ops::RangeInclusive;
 
+mod piecewise;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
+
+pub use piecewise::PiecewiseLinear;
 
 /// The most layers (hidden and output) a network may have.
 pub const MAX_LAYERS: usize = 4;

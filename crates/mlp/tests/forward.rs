@@ -178,3 +178,94 @@ proptest! {
         prop_assert!(source.largest.get() < network.weight_bytes());
     }
 }
+
+/// A random `1 → H → 1` scalar network with a ReLU hidden layer (what the trainer builds, and
+/// more): random shifts and widths, weights anywhere in their range.
+fn scalar_relu_network() -> impl Strategy<Value = (Network, Vec<u8>)> {
+    (
+        1_u8..=12,
+        any::<bool>(),
+        any::<bool>(),
+        0_u8..=3,
+        0_u8..=15,
+        0_u8..=20,
+        0_u8..=5,
+        0_u16..1024,
+        0_u16..1024,
+    )
+        .prop_flat_map(
+            |(hidden, wide_in, wide_out, bias_in, bias_out, out_shift, in_shift, a, b)| {
+                let in_shift = in_shift.min(5);
+                let layers = vec![
+                    Layer::new(
+                        1,
+                        hidden,
+                        Activation::Relu,
+                        if wide_in { WeightWidth::I16 } else { WeightWidth::I8 },
+                        bias_in,
+                        0,
+                    ),
+                    Layer::new(
+                        hidden,
+                        1,
+                        Activation::Identity,
+                        if wide_out { WeightWidth::I16 } else { WeightWidth::I8 },
+                        bias_out,
+                        out_shift,
+                    ),
+                ];
+                let network = Network::try_new(
+                    InputEncoding::Scalar { shift: in_shift },
+                    OutputEncoding::Scalar { unit_mm: 1 },
+                    a.min(b)..=a.max(b),
+                    &layers,
+                )
+                .unwrap();
+                let bytes = usize::from(network.weight_bytes());
+                (Just(network), prop::collection::vec(any::<u8>(), bytes..=bytes))
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 500, ..ProptestConfig::default() })]
+
+    #[test]
+    fn piecewise_must_equal_the_network_on_every_code((network, bytes) in scalar_relu_network()) {
+        let weights = SliceWeights::new(&bytes);
+        if let Some(pieces) = emr_mlp::PiecewiseLinear::<33>::try_compile(&network, &weights) {
+            for code in 0..1030_u16 {
+                prop_assert_eq!(pieces.forward(code), network.forward(&weights, code), "code {}", code);
+            }
+        }
+    }
+}
+
+#[test]
+fn piecewise_should_compile_small_weights() {
+    // Small weights cannot saturate: compilation must succeed, and agree.
+    let layers = [
+        Layer::new(1, 3, Activation::Relu, WeightWidth::I8, 0, 0),
+        Layer::new(3, 1, Activation::Identity, WeightWidth::I16, 2, 4),
+    ];
+    let network = Network::try_new(
+        InputEncoding::Scalar { shift: 2 },
+        OutputEncoding::Scalar { unit_mm: 1 },
+        80..=500,
+        &layers,
+    )
+    .unwrap();
+    let bytes = [
+        0x00, 0xFF, 1, // bias −256, w 1
+        0x00, 0xFA, 1, // bias −1536, w 1
+        0x20, 0x00, 0xFF, // bias 32, w −1
+        0x10, 0x00, 0x20, 0x00, 0xF0, 0xFF, 0x05, 0x00, // out bias 16, v 32, −16, 5
+    ];
+    let weights = SliceWeights::new(&bytes);
+    let pieces = emr_mlp::PiecewiseLinear::<4>::try_compile(&network, &weights).unwrap();
+    assert_eq!(pieces.pieces(), 2, "the first and third corners lie outside the window");
+    for code in 0..1024 {
+        assert_eq!(pieces.forward(code), network.forward(&weights, code), "code {code}");
+    }
+    assert!(emr_mlp::PiecewiseLinear::<1>::try_compile(&network, &weights).is_none());
+}

@@ -1,0 +1,233 @@
+//! A scalar ReLU network compiled into its linear pieces, for the module's hot path.
+//!
+//! A `1 → H → 1` network whose hidden layer is ReLU with no output shift computes, for the
+//! integer input `x`, `acc(x) = C + Σ_j v_j · max(0, w_j·x + B_j)`: between two consecutive
+//! points where a hidden neuron switches on or off, the same neurons are active, so
+//! `acc(x) = A_k·x + B_k` on each piece `k`. [`PiecewiseLinear::try_compile`] finds the pieces
+//! and their `A_k`, `B_k` once (at start-up, from the weights), checking with exact integer
+//! arithmetic that no addition of [`Network::forward`] would have saturated and that
+//! `A_k·x + B_k` stays in `i32` over the code window. Then [`PiecewiseLinear::forward`] costs a
+//! binary search, one multiplication and the output stage, and returns exactly what
+//! [`Network::forward`] returns for every code (the property tests check it).
+//!
+//! ```
+//! use emr_mlp::{Activation, InputEncoding, Layer, Network, OutputEncoding, PiecewiseLinear,
+//!     SliceWeights, WeightWidth};
+//! // out = relu(x − 100) + 2·relu(x − 300), x = code.
+//! let layers = [
+//!     Layer::new(1, 2, Activation::Relu, WeightWidth::I8, 0, 0),
+//!     Layer::new(2, 1, Activation::Identity, WeightWidth::I8, 0, 0),
+//! ];
+//! let network = Network::try_new(InputEncoding::Scalar { shift: 0 },
+//!     OutputEncoding::Scalar { unit_mm: 1 }, 0..=1023, &layers)?;
+//! let bytes = [0x9C, 0xFF, 1, 0xD4, 0xFE, 1, 0, 0, 1, 2];
+//! let weights = SliceWeights::new(&bytes);
+//! let pieces = PiecewiseLinear::<4>::try_compile(&network, &weights).unwrap();
+//! for code in 0..1024 {
+//!     assert_eq!(pieces.forward(code), network.forward(&weights, code));
+//! }
+//! # Ok::<(), emr_mlp::TopologyError>(())
+//! ```
+
+use crate::{
+    Activation, InputEncoding, Network, Output, OutputEncoding, Stage, WeightSource, WeightWidth,
+    read_i16, shift_left,
+};
+
+/// A compiled scalar network with at most `N` pieces (a network with `H` hidden neurons has at
+/// most `H + 1`). Each piece takes 10 bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PiecewiseLinear<const N: usize> {
+    /// The first input `x` of each piece (piece 0 starts at the window's first input).
+    starts: [i32; N],
+    slopes: [i32; N],
+    intercepts: [i32; N],
+    pieces: u8,
+    input_shift: u8,
+    code_min: u16,
+    code_max: u16,
+    unit_mm: u8,
+    output_shift: u8,
+    stage: Stage,
+}
+
+impl<const N: usize> PiecewiseLinear<N> {
+    /// Compiles `network` with `weights`, or `None` if the network is not a `1 → H → 1`
+    /// scalar network with a ReLU hidden layer without output shift, has more than `N` pieces,
+    /// or could saturate or overflow anywhere in its window (then use
+    /// [`Network::forward`]).
+    #[must_use]
+    pub fn try_compile(network: &Network, weights: &impl WeightSource) -> Option<Self> {
+        if N == 0 {
+            return None;
+        }
+        let InputEncoding::Scalar { shift: input_shift } = network.input else { return None };
+        let OutputEncoding::Scalar { unit_mm } = network.output else { return None };
+        let [hidden, last] = network.layers() else { return None };
+        if hidden.inputs != 1
+            || last.outputs != 1
+            || hidden.activation != Activation::Relu
+            || hidden.output_shift != 0
+        {
+            return None;
+        }
+        let x_min = i32::from(network.code_min).checked_shl(u32::from(input_shift))?;
+        let x_max = i32::from(network.code_max).checked_shl(u32::from(input_shift))?;
+        let mut slopes_in = [0_i32; crate::MAX_WIDTH];
+        let mut offsets_in = [0_i32; crate::MAX_WIDTH];
+        let mut out_weights = [0_i32; crate::MAX_WIDTH];
+        let count = usize::from(hidden.outputs);
+        let mut index = network.offsets[0];
+        let mut out_index = network.offsets[1].checked_add(2)?;
+        let constant =
+            shift_left(i32::from(read_i16(weights, network.offsets[1])), last.bias_shift);
+        // |bias| · 2^15 ≤ 2^30: the shifted bias never wraps.
+        let mut bound = constant.checked_abs()?;
+        for j in 0..count {
+            let bias = shift_left(i32::from(read_i16(weights, index)), hidden.bias_shift);
+            index = index.wrapping_add(2);
+            let w = match hidden.width {
+                WeightWidth::I8 => i32::from(weights.weight(index)),
+                WeightWidth::I16 => i32::from(read_i16(weights, index)),
+            };
+            index = index.wrapping_add(hidden.width.bytes());
+            let v = match last.width {
+                WeightWidth::I8 => i32::from(weights.weight(out_index)),
+                WeightWidth::I16 => i32::from(read_i16(weights, out_index)),
+            };
+            out_index = out_index.wrapping_add(last.width.bytes());
+            // The hidden pre-activation must stay inside i16 (no saturation) over the window;
+            // it is linear in x, so the ends suffice.
+            let at_min = w.checked_mul(x_min)?.checked_add(bias)?;
+            let at_max = w.checked_mul(x_max)?.checked_add(bias)?;
+            let largest = at_min.max(at_max);
+            if at_min.min(at_max) < i32::from(i16::MIN) || largest > i32::from(i16::MAX) {
+                return None;
+            }
+            // No partial sum of the output accumulator may reach the i32 limits.
+            bound = bound.checked_add(v.checked_abs()?.checked_mul(largest.max(0))?)?;
+            slopes_in[j] = w;
+            offsets_in[j] = bias;
+            out_weights[j] = v;
+        }
+        // The inputs where a neuron switches: for w > 0 it is on from ceil((1 − B)/w) =
+        // the smallest x with w·x + B > 0; for w < 0 it is on below the smallest x with
+        // w·x + B ≤ 0. Both are the first x of a new piece.
+        let mut starts = [x_min; N];
+        let mut pieces: usize = 1;
+        for j in 0..count {
+            let (w, b) = (slopes_in[j], offsets_in[j]);
+            let start = if w > 0 {
+                // smallest x with w·x > −b
+                floor_div(b.checked_neg()?, w)?.checked_add(1)?
+            } else if w < 0 {
+                // smallest x with w·x + b ≤ 0, i.e. |w|·x ≥ b
+                ceil_div(b, w.checked_neg()?)?
+            } else {
+                continue;
+            };
+            if start > x_min && start <= x_max && !starts[..pieces].contains(&start) {
+                if pieces >= N {
+                    return None;
+                }
+                starts[pieces] = start;
+                pieces = pieces.wrapping_add(1);
+            }
+        }
+        starts[..pieces].sort_unstable();
+        let mut slopes = [0_i32; N];
+        let mut intercepts = [0_i32; N];
+        for k in 0..pieces {
+            let (first, end) = (
+                starts[k],
+                if k.wrapping_add(1) < pieces {
+                    starts[k.wrapping_add(1)].checked_sub(1)?
+                } else {
+                    x_max
+                },
+            );
+            let (mut slope, mut intercept) = (0_i32, constant);
+            for j in 0..count {
+                let (w, b, v) = (slopes_in[j], offsets_in[j], out_weights[j]);
+                if w.checked_mul(first)?.checked_add(b)? > 0 || (w == 0 && b > 0) {
+                    slope = slope.checked_add(v.checked_mul(w)?)?;
+                    intercept = intercept.checked_add(v.checked_mul(b)?)?;
+                }
+            }
+            for x in [first, end] {
+                slope.checked_mul(x)?.checked_add(intercept)?;
+            }
+            slopes[k] = slope;
+            intercepts[k] = intercept;
+        }
+        // `bound` fitted i32 (checked above), so no addition in `Network::forward` saturates
+        // and the pieces reproduce it exactly.
+        Some(Self {
+            starts,
+            slopes,
+            intercepts,
+            pieces: u8::try_from(pieces).ok()?,
+            input_shift,
+            code_min: network.code_min,
+            code_max: network.code_max,
+            unit_mm,
+            output_shift: last.output_shift,
+            stage: network.stages[1],
+        })
+    }
+
+    /// The number of pieces.
+    #[must_use]
+    pub const fn pieces(&self) -> u8 {
+        self.pieces
+    }
+
+    /// Converts one code: equal to [`Network::forward`] of the compiled network.
+    ///
+    /// # Rounding
+    /// As [`Network::forward`].
+    #[must_use]
+    pub fn forward(&self, code: u16) -> Output {
+        if code < self.code_min || code > self.code_max {
+            return Output::OutOfRange;
+        }
+        let x = i32::from(code).wrapping_shl(u32::from(self.input_shift));
+        let starts = self.starts.get(..usize::from(self.pieces)).unwrap_or(&[]);
+        let piece = starts.partition_point(|&start| start <= x).saturating_sub(1);
+        let slope = self.slopes.get(piece).copied().unwrap_or(0);
+        let intercept = self.intercepts.get(piece).copied().unwrap_or(0);
+        // Checked by `try_compile` over the whole window: neither wraps.
+        let acc = slope.wrapping_mul(x).wrapping_add(intercept);
+        let value = self.stage.finish(acc, self.output_shift).max(0);
+        let value = u16::try_from(value).unwrap_or(0);
+        Output::InRange { distance_mm: value.saturating_mul(u16::from(self.unit_mm)) }
+    }
+}
+
+/// `floor(a / b)` for `b > 0`.
+fn floor_div(a: i32, b: i32) -> Option<i32> {
+    let quotient = a.checked_div(b)?;
+    let remainder = a.checked_rem(b)?;
+    if remainder < 0 { quotient.checked_sub(1) } else { Some(quotient) }
+}
+
+/// `ceil(a / b)` for `b > 0`.
+fn ceil_div(a: i32, b: i32) -> Option<i32> {
+    let quotient = a.checked_div(b)?;
+    let remainder = a.checked_rem(b)?;
+    if remainder > 0 { quotient.checked_add(1) } else { Some(quotient) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floor_and_ceil_division_should_round_towards_their_sides() {
+        assert_eq!(floor_div(-7, 2), Some(-4));
+        assert_eq!(floor_div(7, 2), Some(3));
+        assert_eq!(ceil_div(7, 2), Some(4));
+        assert_eq!(ceil_div(-7, 2), Some(-3));
+        assert_eq!(ceil_div(6, 2), Some(3));
+    }
+}
