@@ -50,6 +50,18 @@ fn conversion(c: &mut Criterion) {
                 .count()
         });
     });
+    let pieces =
+        emr_mlp::PiecewiseLinear::<33>::try_compile(&scalar.header.network, &scalar_weights)
+            .unwrap();
+    group.bench_function("scalar network, compiled pieces", |bench| {
+        bench.iter(|| {
+            codes
+                .iter()
+                .map(|&code| pieces.forward(black_box(code)))
+                .filter(|o| o.distance_mm().is_some())
+                .count()
+        });
+    });
     let seed_weights = SliceWeights::new(&seed.weights);
     group.bench_function("seed network", |bench| {
         bench.iter(|| {

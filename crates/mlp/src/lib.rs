@@ -21,6 +21,12 @@
 //! Weights are read one byte at a time through [`WeightSource`], so they can sit in RAM,
 //! flash or a cache of the EEPROM. Nothing here uses floats, allocates or panics.
 //!
+//! For the module's hot path, [`PiecewiseLinear`] compiles a scalar `1 → H → 1` ReLU network
+//! once into its linear pieces (checking exactly that nothing can overflow); its `forward`
+//! returns the same [`Output`] as [`Network::forward`] for every code, in a binary search and
+//! one multiplication (≤ 801 AVR cycles in simavr for every trained model, against ≈ 3,100 for
+//! [`Network::forward_with`] with six hidden neurons).
+//!
 //! ```
 //! use emr_mlp::{Activation, InputEncoding, Layer, Network, Output, OutputEncoding, SliceWeights,
 //!     WeightWidth};
