@@ -6,15 +6,15 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use emr_host::adc::AdcKind;
-use emr_host::client::{self, Endpoint, Scanner, Transport};
-use emr_proto::{ResetCause, StatusFlags};
 use emr_host::calibration::{self, ReadingUnit};
+use emr_host::client::{self, Endpoint, Scanner, Transport};
 use emr_host::fit::{self, Fit};
 use emr_host::image::{BankAssignment, build_eeprom};
 use emr_host::report::Report;
 use emr_host::sensor::{SensorModel, Transfer};
 use emr_host::trainer::{self, TrainOptions};
 use emr_host::training::TrainingSet;
+use emr_proto::{ResetCause, StatusFlags};
 
 #[derive(Parser)]
 #[command(name = "emr", version, about = "Host tool of the emr-scanner environment scanner")]
@@ -375,10 +375,17 @@ fn status(args: &StatusArgs) -> Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
-        println!("firmware {version} on {} (protocol {})", status.mcu.name(), status.protocol_version);
+        println!(
+            "firmware {version} on {} (protocol {})",
+            status.mcu.name(),
+            status.protocol_version
+        );
         println!("state    {}", status.state.name());
         println!("uptime   {} ms, last reset: {}", status.uptime_ms, resets.join(", "));
-        println!("flags    {}", if flags.is_empty() { "none".to_string() } else { flags.join(", ") });
+        println!(
+            "flags    {}",
+            if flags.is_empty() { "none".to_string() } else { flags.join(", ") }
+        );
         let valid = status.slots.iter().filter(|s| s.is_valid()).count();
         println!("images   {valid} of 32 inputs have a valid network image");
         if status.last_error != 0 {
