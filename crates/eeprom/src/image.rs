@@ -151,6 +151,8 @@ pub enum EmitError {
     WeightsLength,
     /// The image would not fit a bank copy ([`crate::layout::IMAGE_MAX_BYTES`]).
     TooLarge,
+    /// The net kind contradicts the encodings (seed needs bits, scalar a scalar input).
+    KindMismatch,
 }
 
 impl fmt::Display for EmitError {
@@ -159,6 +161,7 @@ impl fmt::Display for EmitError {
             Self::BufferTooSmall => "output buffer too small for the network image",
             Self::WeightsLength => "weights length differs from the topology",
             Self::TooLarge => "network image larger than a bank copy",
+            Self::KindMismatch => "net kind contradicts the input encoding",
         })
     }
 }
@@ -212,7 +215,9 @@ impl ImageHeader {
             (InputEncoding::Scalar { shift }, NetKind::Seed) => (shift, false),
             (InputEncoding::Bits { count }, NetKind::Scalar) => (count, false),
         };
-        debug_assert!(input_ok, "the net kind must match the input encoding");
+        if !input_ok {
+            return Err(EmitError::KindMismatch);
+        }
         let unit_mm = match network.output() {
             OutputEncoding::Scalar { unit_mm } | OutputEncoding::Bits { unit_mm } => unit_mm,
         };
