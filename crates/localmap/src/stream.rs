@@ -1,0 +1,239 @@
+//! Streaming: any byte range of a packed grid, computed from the readings alone.
+//!
+//! A firmware that keeps the scan's readings (4 bytes each; ~100 for a 180° scan) can answer a
+//! grid request (protocol §3.8: up to 48 bytes from an offset) without holding the grid:
+//! [`Rasteriser::stream`] produces exactly the bytes that inserting every reading into an
+//! in-memory grid and slicing [`as_bytes`](crate::OccupancyGrid::as_bytes) would give. This
+//! works because a grid does not depend on the order of its readings (see the
+//! [merge rule](crate::grid)).
+//!
+//! # Cost per chunk
+//!
+//! - 1-bit grid: O(samples). Each reading costs one [`Rasteriser::cell_of`] and a compare.
+//! - 2-bit grid: O(samples · rows), `rows` the rows the chunk touches (for `c` chunk bytes at
+//!   most `⌈4c / W⌉ + 1`: 4 for 48 bytes of a 64-wide grid, 2 for a 255-wide one). Each
+//!   reading costs its end cell, a reject test on its row span, and per touched row the
+//!   closed form of its Bresenham line (at most two 16-bit divisions) plus one masked update
+//!   per byte of its run inside the chunk. The beam is never walked.
+//!
+//! Nothing is allocated and nothing is kept between chunks.
+
+use crate::grid::{CellState, raise};
+use crate::raster::{GridKind, Rasteriser, Sample};
+use crate::trig::SineTable;
+
+impl<T: SineTable> Rasteriser<T> {
+    /// Fills `out` with the bytes from `offset_bytes` of the packed grid of `kind` that holds
+    /// the readings `samples`, and returns how many it wrote:
+    /// `min(out.len(), byte_len(kind) − offset_bytes)`, 0 at or past the end. The bytes of
+    /// `out` past that count are left alone.
+    ///
+    /// The readings are read once per call, in any order; a 1-bit grid marks them as
+    /// [`OccupancyGrid::insert`](crate::OccupancyGrid::insert) does, a 2-bit grid as
+    /// [`TernaryGrid::insert`](crate::TernaryGrid::insert). See the [module docs](self) for
+    /// the cost.
+    ///
+    /// # Units
+    ///
+    /// `offset_bytes` in bytes of the packed grid (protocol §3.8 `offset`).
+    ///
+    /// # Example
+    ///
+    /// ```
+    /// use emr_localmap::{GridKind, OccupancyGrid, Rasteriser, Sample};
+    ///
+    /// let rasteriser = Rasteriser::try_new(800, 25)?;
+    /// let samples = [Sample::new(-4500, 300), Sample::new(0, 400), Sample::no_return(4500)];
+    /// let mut chunk = [0u8; 48];
+    /// let mut streamed = Vec::new();
+    /// let mut offset = 0;
+    /// loop {
+    ///     let len = rasteriser.stream(GridKind::Occupancy, samples, offset, &mut chunk);
+    ///     if len == 0 {
+    ///         break;
+    ///     }
+    ///     streamed.extend_from_slice(&chunk[..len]);
+    ///     offset += len as u16;
+    /// }
+    ///
+    /// let mut grid = OccupancyGrid::try_new(rasteriser, [0u8; 512])?;
+    /// for sample in samples {
+    ///     grid.insert(sample.angle_cdeg, sample.range_mm);
+    /// }
+    /// assert_eq!(streamed, grid.as_bytes());
+    /// # Ok::<(), emr_localmap::GridError>(())
+    /// ```
+    pub fn stream<I>(&self, kind: GridKind, samples: I, offset_bytes: u16, out: &mut [u8]) -> usize
+    where
+        I: IntoIterator<Item = Sample>,
+    {
+        let total_bytes = self.byte_len(kind);
+        let left = usize::from(total_bytes.saturating_sub(offset_bytes));
+        let Some(chunk) = out.get_mut(..left.min(out.len())) else { return 0 };
+        chunk.fill(0);
+        match kind {
+            GridKind::Occupancy => self.stream_occupancy(samples, offset_bytes, chunk),
+            GridKind::Ternary => self.stream_ternary(samples, offset_bytes, chunk),
+        }
+        chunk.len()
+    }
+
+    /// The 1-bit chunk: each hit whose bit falls inside it.
+    fn stream_occupancy<I>(&self, samples: I, offset_bytes: u16, chunk: &mut [u8])
+    where
+        I: IntoIterator<Item = Sample>,
+    {
+        // Chunks are at most 16 257 bytes: the bit numbers fit u32.
+        let first_bit = u32::from(offset_bytes).wrapping_mul(8);
+        let chunk_bits = u32::try_from(chunk.len()).unwrap_or(0).wrapping_mul(8);
+        for sample in samples {
+            if sample.range_mm == Sample::NO_RETURN_MM {
+                continue;
+            }
+            let Some(cell) = self.cell_of(sample.angle_cdeg, sample.range_mm) else { continue };
+            let bit = u32::from(self.cell_index_unchecked(cell));
+            let Some(relative) = bit.checked_sub(first_bit) else { continue };
+            if relative >= chunk_bits {
+                continue;
+            }
+            let Ok(byte_index) = usize::try_from(relative >> 3) else { continue };
+            if let Some(byte) = chunk.get_mut(byte_index) {
+                *byte |= 1 << (relative & 7);
+            }
+        }
+    }
+
+    /// The 2-bit chunk: each beam's runs in the chunk's rows, and its hit.
+    fn stream_ternary<I>(&self, samples: I, offset_bytes: u16, chunk: &mut [u8])
+    where
+        I: IntoIterator<Item = Sample>,
+    {
+        let width = u32::from(self.width_cells());
+        // Cells [first_cell, end_cell) of the grid are in the chunk (the rest is padding).
+        let first_cell = u32::from(offset_bytes).wrapping_mul(4);
+        let chunk_cells = u32::try_from(chunk.len()).unwrap_or(0).wrapping_mul(4);
+        let end_cell = first_cell.saturating_add(chunk_cells).min(u32::from(self.cell_count()));
+        if first_cell >= end_cell {
+            return;
+        }
+        // Once per chunk: the rows it touches.
+        let first_row = first_cell.checked_div(width).unwrap_or(0);
+        let last_row = end_cell.wrapping_sub(1).checked_div(width).unwrap_or(0);
+        for sample in samples {
+            let beam = self.beam(sample.angle_cdeg, sample.range_mm);
+            let (low_row, high_row) = beam.cells.row_span();
+            let from_row = first_row.max(u32::from(low_row));
+            let to_row = last_row.min(u32::from(high_row));
+            for row in from_row..=to_row {
+                let Ok(row) = u16::try_from(row) else { break };
+                let Some((first_x, last_x)) = beam.cells.row_run(row) else { continue };
+                // Row starts are at most 254·255: no overflow.
+                let row_start = u32::from(row).wrapping_mul(width);
+                let run_from = row_start.wrapping_add(u32::from(first_x)).max(first_cell);
+                let run_to =
+                    row_start.wrapping_add(u32::from(last_x)).wrapping_add(1).min(end_cell);
+                if run_from < run_to {
+                    free_run(
+                        chunk,
+                        run_from.wrapping_sub(first_cell),
+                        run_to.wrapping_sub(first_cell),
+                    );
+                }
+            }
+            if beam.hit {
+                let hit = u32::from(self.cell_index_unchecked(beam.cells.end()));
+                if (first_cell..end_cell).contains(&hit) {
+                    let relative = hit.wrapping_sub(first_cell);
+                    raise(chunk, u16::try_from(relative).unwrap_or(u16::MAX), CellState::Occupied);
+                }
+            }
+        }
+    }
+}
+
+/// Raises the cells `from .. to` of a packed 2-bit chunk to at least free, a byte at a time.
+///
+/// Per byte, with `low` the low bits (`0b01` per cell) of the run's cells in it: a cell's low
+/// bit is set unless its high bit (occupied) is, `byte | (low & !(byte >> 1))`. That leaves
+/// free and occupied cells as they are and turns unknown ones free.
+fn free_run(chunk: &mut [u8], from: u32, to: u32) {
+    let mut cell = from;
+    while cell < to {
+        let byte_index = cell >> 2;
+        let byte_start = byte_index.wrapping_shl(2);
+        // Cells first_in ..= last_in of this byte (0 ..= 3) belong to the run.
+        let first_in = cell.wrapping_sub(byte_start);
+        let end_in = to.wrapping_sub(byte_start).min(4);
+        let low_from = 0x55u8.wrapping_shl(first_in.wrapping_mul(2));
+        let low_to = 0x55u8.wrapping_shr(4u32.wrapping_sub(end_in).wrapping_mul(2));
+        let low = low_from & low_to;
+        if let Some(byte) = usize::try_from(byte_index).ok().and_then(|index| chunk.get_mut(index))
+        {
+            *byte |= low & !(*byte >> 1);
+        }
+        cell = byte_start.wrapping_add(4);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{OccupancyGrid, TernaryGrid};
+
+    #[test]
+    fn free_run_should_touch_only_its_cells() {
+        let mut chunk = [0u8; 3];
+        free_run(&mut chunk, 1, 6);
+        assert_eq!(chunk, [0b0101_0100, 0b0000_0101, 0]);
+        // An occupied cell inside a run stays occupied.
+        let mut chunk = [0b0000_1000u8];
+        free_run(&mut chunk, 0, 4);
+        assert_eq!(chunk, [0b0101_1001]);
+    }
+
+    #[test]
+    fn stream_should_stop_at_the_end_of_the_grid() {
+        let rasteriser = Rasteriser::try_new(800, 25).unwrap();
+        let mut chunk = [0xAAu8; 48];
+        assert_eq!(rasteriser.stream(GridKind::Occupancy, [], 500, &mut chunk), 12);
+        assert_eq!(chunk[..12], [0; 12]);
+        assert_eq!(chunk[12], 0xAA, "bytes past the end are left alone");
+        assert_eq!(rasteriser.stream(GridKind::Occupancy, [], 512, &mut chunk), 0);
+        assert_eq!(rasteriser.stream(GridKind::Ternary, [], u16::MAX, &mut chunk), 0);
+        assert_eq!(rasteriser.stream(GridKind::Ternary, [], 1000, &mut chunk), 24);
+    }
+
+    #[test]
+    fn stream_should_equal_the_in_memory_grids() {
+        let rasteriser = Rasteriser::try_new(1000, 33).unwrap();
+        let samples: Vec<Sample> = (-18_000i16..=18_000)
+            .step_by(450)
+            .enumerate()
+            .map(|(index, angle)| Sample::new(angle, [0, 350, 1000, 1200, 40][index % 5]))
+            .collect();
+        let mut occupancy = OccupancyGrid::try_new(rasteriser, [0u8; 466]).unwrap();
+        let mut ternary = TernaryGrid::try_new(rasteriser, [0u8; 931]).unwrap();
+        for sample in &samples {
+            occupancy.insert(sample.angle_cdeg, sample.range_mm);
+            ternary.insert(sample.angle_cdeg, sample.range_mm);
+        }
+        for (kind, expected) in
+            [(GridKind::Occupancy, occupancy.as_bytes()), (GridKind::Ternary, ternary.as_bytes())]
+        {
+            for chunk_len in [1usize, 7, 48, 1000] {
+                let mut streamed = Vec::new();
+                let mut chunk = vec![0u8; chunk_len];
+                let mut offset = 0u16;
+                loop {
+                    let len = rasteriser.stream(kind, samples.iter().copied(), offset, &mut chunk);
+                    if len == 0 {
+                        break;
+                    }
+                    streamed.extend_from_slice(&chunk[..len]);
+                    offset += u16::try_from(len).unwrap();
+                }
+                assert_eq!(streamed, expected, "{kind:?} in chunks of {chunk_len}");
+            }
+        }
+    }
+}
