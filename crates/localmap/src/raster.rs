@@ -350,8 +350,9 @@ impl<T: SineTable> Rasteriser<T> {
     }
 
     /// The cell that contains the robot-frame point `(x_mm, y_mm)` (REP 103: x forward,
-    /// y left, origin on the head's axis); `None` outside the grid's square
-    /// `[−l_mmax, +l_mmax]²`.
+    /// y left, origin on the head's axis); `None` outside the grid's cells, which span
+    /// `[−l_mmax, W·l_r − l_mmax]` along each grid axis (at least the square
+    /// `[−l_mmax, +l_mmax]²`; more when `l_r` does not divide `2·l_mmax`).
     ///
     /// # Rounding
     ///
@@ -360,16 +361,26 @@ impl<T: SineTable> Rasteriser<T> {
     #[must_use]
     pub fn cell_at_robot_mm(&self, x_mm: i32, y_mm: i32) -> Option<Cell> {
         // Grid frame: x_grid = −y_robot (right), y_grid = x_robot (forward).
-        let column = self.position_of_grid_mm(y_mm.checked_neg()?)?;
-        let row = self.position_of_grid_mm(x_mm)?;
-        Some(Cell { x: self.cell_of_position_floor(column), y: self.cell_of_position_floor(row) })
+        let x = self.index_of_grid_mm(y_mm.checked_neg()?)?;
+        let y = self.index_of_grid_mm(x_mm)?;
+        Some(Cell { x, y })
     }
 
-    /// The shifted position `l_mmax + v` of a grid-frame coordinate, if inside the square.
-    fn position_of_grid_mm(&self, grid_mm: i32) -> Option<u16> {
+    /// The column (or row) of a grid-frame coordinate, if inside the cells.
+    fn index_of_grid_mm(&self, grid_mm: i32) -> Option<u16> {
         let position = grid_mm.checked_add(i32::from(self.max_range_mm))?;
-        let position = u16::try_from(position).ok()?;
-        (position <= self.max_range_mm.saturating_mul(2)).then_some(position)
+        let position = u32::try_from(position).ok()?;
+        // W ≤ 255 and l_r < 2^16: the extent fits u32, and the last cell's start
+        // (W − 1)·l_r < 2·l_mmax fits u16.
+        let extent = u32::from(self.width_cells).checked_mul(u32::from(self.cell_mm))?;
+        let last_start = extent.checked_sub(u32::from(self.cell_mm))?;
+        if position > extent {
+            None
+        } else if position >= last_start {
+            Some(self.width_cells.saturating_sub(1))
+        } else {
+            Some(self.cell_of_position_floor(u16::try_from(position).ok()?))
+        }
     }
 
     /// The centre of `cell` in the robot frame of REP 103 (x forward, y left, origin on the
@@ -538,8 +549,12 @@ mod tests {
                 assert_eq!(cell, Some(Cell::new(x, y)));
             }
         }
-        assert_eq!(rasteriser.cell_at_robot_mm(1001, 0), None);
-        assert_eq!(rasteriser.cell_at_robot_mm(0, -1001), None);
+        // 61 cells of 33 mm span −1000 … 1013 mm.
+        assert_eq!(rasteriser.cell_at_robot_mm(1013, 0), Some(Cell::new(30, 60)));
+        assert_eq!(rasteriser.cell_at_robot_mm(1014, 0), None);
+        assert_eq!(rasteriser.cell_at_robot_mm(-1001, 0), None);
+        assert_eq!(rasteriser.cell_at_robot_mm(0, -1013), Some(Cell::new(60, 30)));
+        assert_eq!(rasteriser.cell_at_robot_mm(0, -1014), None);
         assert_eq!(rasteriser.cell_at_robot_mm(1000, 0), rasteriser.cell_of(0, 1000));
         assert_eq!(rasteriser.cell_at_robot_mm(i32::MIN, i32::MIN), None);
     }

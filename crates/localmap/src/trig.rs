@@ -26,7 +26,7 @@
 //! the rounding of the table entries (½ unit), the chord's sag between two entries
 //! (`h²/8 = 0.31` unit for `h = 0.5°`) and the rounding of the interpolation (½ unit). The
 //! tests check every angle `i16::MIN ..= i16::MAX` against an `f64` oracle, and
-//! `|sin² + cos² − 1| ≤ 7.3 · 10^-5`.
+//! `|sin² + cos² − 1| ≤ 8.2 · 10^-5` (reached: 8.17 · 10^-5).
 //!
 //! # Where the table lives
 //!
@@ -359,6 +359,17 @@ mod tests {
         assert!(worst <= 1.19, "worst error {worst} units of 2^-15");
         // The bound is what the code reaches, not a loose guess.
         assert!(worst > 1.18, "worst error {worst} units of 2^-15");
+    }
+
+    #[test]
+    fn sine_and_cosine_should_keep_the_unit_circle() {
+        let mut worst = 0.0f64;
+        for angle in -18_000i16..=18_000 {
+            let (sin, cos) = (f64::from(sin_q15_round(angle)), f64::from(cos_q15_round(angle)));
+            worst = worst.max(((sin * sin + cos * cos) / f64::from(1u32 << 30) - 1.0).abs());
+        }
+        assert!(worst <= 8.2e-5, "{worst}");
+        assert!(worst > 8.1e-5, "{worst}");
     }
 
     #[test]
