@@ -1,0 +1,68 @@
+//! The global map: poses, a log-odds occupancy grid, scan-to-map matching, and the inputs
+//! and outputs around them.
+//!
+//! Data flow (`docs/mapping.md` has the details and the measured numbers):
+//!
+//! 1. Scans arrive with an odometry pose: from a CARMEN log ([`carmen`]) or from a tour of a
+//!    virtual room ([`tour`], where any scanner closure can stand in for the module).
+//! 2. [`Mapper::add_scan`] predicts the scan's pose from the previous corrected pose and the
+//!    odometry increment (and a compass heading, if there is one), refines it against the
+//!    map built so far ([`matcher`]), and inserts the scan at the refined pose ([`grid`]).
+//! 3. [`run`] scores the result against a reference (the log's corrected poses, the tour's
+//!    true poses, the room's true walls) and writes the map as ROS map_server files
+//!    ([`mapfile`]), a PNG with the trajectories ([`render`]) and a JSON report.
+//!
+//! # Frames
+//!
+//! REP 103 throughout: world x east, y north; body x forward, y left; yaw counter-clockwise
+//! from east. [`pose`] relates this to the seed's local-to-global transform (§5.2), which
+//! rotates by a compass heading measured clockwise from north.
+//!
+//! # Example
+//!
+//! ```
+//! use emr_host::mapping::{Beam, Mapper, MapperParams, pose::pose};
+//!
+//! let mut mapper = Mapper::new(MapperParams::default())?;
+//! // A wall 1 m ahead, seen by three beams.
+//! let beams: Vec<Beam> = [-0.1, 0.0, 0.1]
+//!     .iter()
+//!     .map(|&a: &f64| Beam { angle_rad: a, range_m: Some(1.0 / a.cos()) })
+//!     .collect();
+//! let corrected = mapper.add_scan(&pose(0.0, 0.0, 0.0), None, &beams);
+//! assert_eq!(corrected, pose(0.0, 0.0, 0.0)); // the first scan defines the map's frame
+//! # Ok::<(), emr_host::mapping::grid::GridError>(())
+//! ```
+
+pub mod carmen;
+pub mod grid;
+pub mod mapfile;
+pub mod matcher;
+pub mod pose;
+pub mod render;
+pub mod rng;
+pub mod run;
+pub mod tour;
+
+pub use grid::{GridParams, OccupancyGrid};
+pub use matcher::{MatchOutcome, MatcherParams, PriorSigma};
+pub use pose::Pose;
+pub use run::{Mapper, MapperParams, PriorModel};
+
+/// One beam of a scan, in the robot's body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Beam {
+    /// Direction, radians, counter-clockwise from the robot's forward axis.
+    pub angle_rad: f64,
+    /// Range to the surface, metres; `None` when nothing was seen within the sensor's window.
+    pub range_m: Option<f64>,
+}
+
+/// A compass reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Compass {
+    /// Heading, radians, clockwise from north.
+    pub heading_rad: f64,
+    /// 1σ uncertainty, radians.
+    pub sigma_rad: f64,
+}

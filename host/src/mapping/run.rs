@@ -1,0 +1,530 @@
+//! The mapping loop, its scores and its outputs.
+//!
+//! [`Mapper`] turns scans with odometry into a map and a corrected trajectory.
+//! [`map_carmen`] and [`map_tour`] run it over a log or a simulated tour and score it
+//! ([`Report`]); [`MapRun::write_outputs`] writes `map.pgm`, `map.yaml`, `map.png` and
+//! `report.json`.
+//!
+//! # Scores
+//!
+//! - *Position and heading errors*: per scan, the distance between the estimated and the
+//!   reference position and the absolute heading difference, averaged over the scans. Both
+//!   trajectories start at the same pose, so no alignment is fitted.
+//! - *Step errors*: the same for the increments between consecutive scans (local accuracy,
+//!   which drift does not accumulate into).
+//! - *Wall agreement* (tours): with `W` the room's true wall cells ([`Room::wall_cells`] on
+//!   the map's lattice) and `M` the map's occupied cells, *precision* is the fraction of `M`
+//!   within one cell (8-neighbourhood) of a cell of `W`, and *recall* the fraction of the
+//!   *observed* cells of `W` within one cell of a cell of `M`. A cell is observed when the map
+//!   holds evidence for it (its log-odds is not 0): walls no beam reached cannot be mapped and
+//!   are not counted against the map. The one-cell tolerance absorbs the discretisation of a
+//!   wall that runs between cell centres (a true wall is one or two cells thick, a mapped
+//!   wall is where the beams ended).
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::Point2;
+use serde::Serialize;
+
+use super::carmen::CarmenScan;
+use super::grid::{GridError, GridParams, OccupancyGrid};
+use super::mapfile::{MapFileError, MapImage};
+use super::matcher::{MatchOutcome, MatcherParams, PriorSigma, end_points, match_scan};
+use super::pose::{Pose, between, pose, to_xy_yaw, wrap_angle, yaw_from_compass_heading};
+use super::render::{CORRECTED_RGB, MapCanvas, ODOMETRY_RGB, REFERENCE_RGB, Trajectory};
+use super::tour::TourStop;
+use super::{Beam, Compass};
+use crate::room::Room;
+
+/// Uncertainty of an odometry increment, as the matcher's prior: σ grows with the distance
+/// driven and the angle turned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PriorModel {
+    /// σ of the position at no motion, metres.
+    pub xy_base_m: f64,
+    /// σ of the position per metre driven.
+    pub xy_per_m: f64,
+    /// σ of the heading at no motion, radians.
+    pub yaw_base_rad: f64,
+    /// σ of the heading per radian turned.
+    pub yaw_per_rad: f64,
+    /// σ of the heading per metre driven.
+    pub yaw_per_m: f64,
+}
+
+impl Default for PriorModel {
+    fn default() -> Self {
+        Self { xy_base_m: 0.03, xy_per_m: 0.1, yaw_base_rad: 0.03, yaw_per_rad: 0.1, yaw_per_m: 0.05 }
+    }
+}
+
+impl PriorModel {
+    /// The prior σ of an increment.
+    #[must_use]
+    pub fn sigma(&self, increment: &Pose) -> PriorSigma {
+        let distance = increment.translation.vector.norm();
+        let turn = increment.rotation.angle().abs();
+        PriorSigma {
+            xy_m: self.xy_base_m + self.xy_per_m * distance,
+            yaw_rad: self.yaw_base_rad + self.yaw_per_rad * turn + self.yaw_per_m * distance,
+        }
+    }
+}
+
+/// Parameters of the mapping loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapperParams {
+    /// The grid.
+    pub grid: GridParams,
+    /// The matcher.
+    pub matcher: MatcherParams,
+    /// The odometry's uncertainty.
+    pub prior: PriorModel,
+    /// The sensor's range limit: no-return beams clear the map up to here, metres.
+    pub max_range_m: f64,
+    /// Whether to match scans (`false`: insert at the odometry poses).
+    pub correct: bool,
+}
+
+impl Default for MapperParams {
+    fn default() -> Self {
+        Self {
+            grid: GridParams::default(),
+            matcher: MatcherParams::default(),
+            prior: PriorModel::default(),
+            max_range_m: 1.5,
+            correct: true,
+        }
+    }
+}
+
+/// Builds a map from scans with odometry, correcting each pose before inserting its scan.
+#[derive(Debug, Clone)]
+pub struct Mapper {
+    params: MapperParams,
+    grid: OccupancyGrid,
+    odometry: Vec<Pose>,
+    corrected: Vec<Pose>,
+    matches: Vec<Option<MatchOutcome>>,
+}
+
+impl Mapper {
+    /// An empty map.
+    ///
+    /// # Errors
+    ///
+    /// [`GridError`] for grid parameters that cannot work.
+    pub fn new(params: MapperParams) -> Result<Self, GridError> {
+        Ok(Self {
+            grid: OccupancyGrid::new(params.grid)?,
+            params,
+            odometry: Vec::new(),
+            corrected: Vec::new(),
+            matches: Vec::new(),
+        })
+    }
+
+    /// Adds a scan taken at odometry pose `odometry` and returns its corrected pose.
+    ///
+    /// The prediction is the previous corrected pose moved by the odometry increment; the
+    /// first scan's prediction is its odometry pose. A compass reading pulls the predicted
+    /// heading towards it, weighted by the two variances. The prediction is then refined by
+    /// [`match_scan`] (when correcting and the map has walls near it) and the scan inserted.
+    pub fn add_scan(&mut self, odometry: &Pose, compass: Option<Compass>, beams: &[Beam]) -> Pose {
+        let (predicted, sigma) = match (self.odometry.last(), self.corrected.last()) {
+            (Some(last_odometry), Some(last_corrected)) => {
+                let increment = between(last_odometry, odometry);
+                (last_corrected * increment, self.params.prior.sigma(&increment))
+            }
+            _ => (*odometry, self.params.prior.sigma(&Pose::identity())),
+        };
+        let (predicted, sigma) = match compass {
+            Some(c) if !self.corrected.is_empty() && c.sigma_rad > 0.0 && c.heading_rad.is_finite() => {
+                let compass_yaw = yaw_from_compass_heading(c.heading_rad);
+                let (vp, vc) = (sigma.yaw_rad.powi(2), c.sigma_rad.powi(2));
+                let yaw = predicted.rotation.angle();
+                let fused = yaw + vp / (vp + vc) * wrap_angle(compass_yaw - yaw);
+                let fused_sigma = (vp * vc / (vp + vc)).sqrt();
+                let at = predicted.translation;
+                (pose(at.x, at.y, fused), PriorSigma { yaw_rad: fused_sigma, ..sigma })
+            }
+            _ => (predicted, sigma),
+        };
+        let outcome = (self.params.correct && !self.corrected.is_empty()).then(|| {
+            let points = end_points(beams, self.params.max_range_m);
+            match_scan(&self.grid, &points, &predicted, sigma, &self.params.matcher)
+        });
+        let corrected = outcome.map_or(predicted, |o| o.pose);
+        self.grid.insert_scan(&corrected, beams, self.params.max_range_m);
+        self.odometry.push(*odometry);
+        self.corrected.push(corrected);
+        self.matches.push(outcome);
+        corrected
+    }
+
+    /// The map.
+    #[must_use]
+    pub fn grid(&self) -> &OccupancyGrid {
+        &self.grid
+    }
+
+    /// The odometry poses given, one per scan.
+    #[must_use]
+    pub fn odometry_poses(&self) -> &[Pose] {
+        &self.odometry
+    }
+
+    /// The corrected poses, one per scan.
+    #[must_use]
+    pub fn corrected_poses(&self) -> &[Pose] {
+        &self.corrected
+    }
+
+    /// The match of each scan (`None` for the first scan or without correction).
+    #[must_use]
+    pub fn matches(&self) -> &[Option<MatchOutcome>] {
+        &self.matches
+    }
+}
+
+/// Errors of a trajectory against a reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrajectoryErrors {
+    /// Mean position error, metres.
+    pub mean_pos_error_m: f64,
+    /// Largest position error, metres.
+    pub max_pos_error_m: f64,
+    /// Mean absolute heading error, degrees.
+    pub mean_heading_error_deg: f64,
+    /// Mean position error of the increments between consecutive scans, metres.
+    pub mean_step_error_m: f64,
+    /// Mean heading error of the increments, degrees.
+    pub mean_step_heading_error_deg: f64,
+}
+
+/// Compares a trajectory with a reference of the same length (pairs beyond the shorter are
+/// ignored; an empty pair gives zeros).
+#[must_use]
+pub fn trajectory_errors(estimate: &[Pose], reference: &[Pose]) -> TrajectoryErrors {
+    let n = estimate.len().min(reference.len());
+    let mut sum = 0.0;
+    let mut max = 0.0f64;
+    let mut heading = 0.0;
+    let mut step = 0.0;
+    let mut step_heading = 0.0;
+    for k in 0..n {
+        let e = (estimate[k].translation.vector - reference[k].translation.vector).norm();
+        sum += e;
+        max = max.max(e);
+        heading += wrap_angle(estimate[k].rotation.angle() - reference[k].rotation.angle()).abs();
+        if k > 0 {
+            let a = between(&estimate[k - 1], &estimate[k]);
+            let b = between(&reference[k - 1], &reference[k]);
+            step += (a.translation.vector - b.translation.vector).norm();
+            step_heading += wrap_angle(a.rotation.angle() - b.rotation.angle()).abs();
+        }
+    }
+    let count = n.max(1) as f64;
+    let steps = n.saturating_sub(1).max(1) as f64;
+    TrajectoryErrors {
+        mean_pos_error_m: sum / count,
+        max_pos_error_m: max,
+        mean_heading_error_deg: (heading / count).to_degrees(),
+        mean_step_error_m: step / steps,
+        mean_step_heading_error_deg: (step_heading / steps).to_degrees(),
+    }
+}
+
+/// Agreement of a map's walls with a room's (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WallAgreement {
+    /// Occupied map cells within one cell of a true wall cell, as a fraction of the occupied
+    /// map cells (1 for a map without occupied cells).
+    pub precision: f64,
+    /// Observed true wall cells within one cell of an occupied map cell, as a fraction of the
+    /// observed true wall cells (1 when none was observed).
+    pub recall: f64,
+    /// Occupied map cells.
+    pub map_wall_cells: usize,
+    /// Observed true wall cells.
+    pub observed_true_wall_cells: usize,
+}
+
+fn near(set: &BTreeSet<(i64, i64)>, cell: (i64, i64)) -> bool {
+    (-1..=1).any(|dj| (-1..=1).any(|di| set.contains(&(cell.0 + di, cell.1 + dj))))
+}
+
+/// Scores a map's walls against a room's.
+#[must_use]
+pub fn wall_agreement(grid: &OccupancyGrid, room: &Room) -> WallAgreement {
+    let truth = room.wall_cells(grid.cell_m(), Point2::origin());
+    let mapped = grid.occupied_cells();
+    let precise = mapped.iter().filter(|&&c| near(&truth, c)).count();
+    let observed: Vec<_> = truth.iter().filter(|&&c| grid.is_observed(c)).collect();
+    let recalled = observed.iter().filter(|&&&c| near(&mapped, c)).count();
+    let ratio = |a: usize, b: usize| if b == 0 { 1.0 } else { a as f64 / b as f64 };
+    WallAgreement {
+        precision: ratio(precise, mapped.len()),
+        recall: ratio(recalled, observed.len()),
+        map_wall_cells: mapped.len(),
+        observed_true_wall_cells: observed.len(),
+    }
+}
+
+/// One scan's poses in the report, each `[x_m, y_m, yaw_rad]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PoseRecord {
+    /// Scan index.
+    pub index: usize,
+    /// From odometry.
+    pub odometry: [f64; 3],
+    /// After matching.
+    pub corrected: [f64; 3],
+    /// The reference, where known.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<[f64; 3]>,
+    /// Whether the scan's match was accepted.
+    pub matched: bool,
+}
+
+/// The JSON report of a mapping run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Where the scans came from.
+    pub source: String,
+    /// Scans inserted.
+    pub scans: usize,
+    /// Scans whose match was accepted.
+    pub matched_scans: usize,
+    /// Cell size, metres.
+    pub cell_m: f64,
+    /// The sensor window, metres.
+    pub range_window_m: [f64; 2],
+    /// Whether poses were corrected by matching.
+    pub corrected: bool,
+    /// Time of the mapping loop, seconds.
+    pub runtime_s: f64,
+    /// Mean position error of the odometry poses, metres.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_pos_error_odometry_m: Option<f64>,
+    /// Mean position error of the corrected poses, metres.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_pos_error_corrected_m: Option<f64>,
+    /// Mean heading error of the odometry poses, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_heading_error_odometry_deg: Option<f64>,
+    /// Mean heading error of the corrected poses, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_heading_error_corrected_deg: Option<f64>,
+    /// All error measures of the odometry.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub odometry_errors: Option<TrajectoryErrors>,
+    /// All error measures of the corrected trajectory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corrected_errors: Option<TrajectoryErrors>,
+    /// Wall precision against the room (tours).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_cell_precision: Option<f64>,
+    /// Wall recall against the room (tours).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_cell_recall: Option<f64>,
+    /// The poses of every scan.
+    pub poses: Vec<PoseRecord>,
+}
+
+/// A finished mapping run.
+#[derive(Debug, Clone)]
+pub struct MapRun {
+    /// The mapper, with the map and both trajectories.
+    pub mapper: Mapper,
+    /// The reference trajectory, where known.
+    pub reference: Option<Vec<Pose>>,
+    /// The scores.
+    pub report: Report,
+}
+
+/// The sensor window: readings outside `min_m..=max_m` become no-return beams.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClipWindow {
+    /// Shortest range kept, metres.
+    pub min_m: f64,
+    /// Longest range kept, metres.
+    pub max_m: f64,
+}
+
+impl Default for ClipWindow {
+    fn default() -> Self {
+        Self { min_m: 0.2, max_m: 1.5 }
+    }
+}
+
+impl std::str::FromStr for ClipWindow {
+    type Err = String;
+
+    /// Parses `MIN:MAX` in metres, `0 ≤ MIN < MAX`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        let (low, high) = text.split_once(':').ok_or("expected MIN:MAX in metres, e.g. 0.2:1.5")?;
+        let parse = |v: &str| {
+            v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or(format!("not a number: {v:?}"))
+        };
+        let (min_m, max_m) = (parse(low)?, parse(high)?);
+        if !(min_m >= 0.0 && min_m < max_m) {
+            return Err(format!("need 0 ≤ MIN < MAX, got {min_m}:{max_m}"));
+        }
+        Ok(Self { min_m, max_m })
+    }
+}
+
+impl ClipWindow {
+    /// The beams of a log scan, clipped to the window.
+    #[must_use]
+    pub fn beams(&self, scan: &CarmenScan) -> Vec<Beam> {
+        scan.ranges_m
+            .iter()
+            .enumerate()
+            .map(|(i, &r)| Beam {
+                angle_rad: scan.beam_angle_rad(i),
+                range_m: (self.min_m..=self.max_m).contains(&r).then_some(r),
+            })
+            .collect()
+    }
+}
+
+/// Maps a CARMEN log from its chained odometry, scoring against its reference poses.
+///
+/// `params.max_range_m` is replaced by the window's `max_m`.
+///
+/// # Errors
+///
+/// [`GridError`] for grid parameters that cannot work.
+pub fn map_carmen(
+    scans: &[CarmenScan],
+    clip: ClipWindow,
+    params: MapperParams,
+    source: &str,
+) -> Result<MapRun, GridError> {
+    let params = MapperParams { max_range_m: clip.max_m, ..params };
+    let mut mapper = Mapper::new(params)?;
+    let started = Instant::now();
+    for scan in scans {
+        mapper.add_scan(&scan.odometry, None, &clip.beams(scan));
+    }
+    let runtime_s = started.elapsed().as_secs_f64();
+    let reference: Vec<Pose> = scans.iter().map(|s| s.reference).collect();
+    let report = report(&mapper, Some(&reference), None, clip, source, runtime_s);
+    Ok(MapRun { mapper, reference: Some(reference), report })
+}
+
+/// Maps a simulated tour, scoring against the true poses and the room's walls.
+///
+/// # Errors
+///
+/// [`GridError`] for grid parameters that cannot work.
+pub fn map_tour(
+    room: &Room,
+    stops: &[TourStop],
+    window: ClipWindow,
+    params: MapperParams,
+    source: &str,
+) -> Result<MapRun, GridError> {
+    let params = MapperParams { max_range_m: window.max_m, ..params };
+    let mut mapper = Mapper::new(params)?;
+    let started = Instant::now();
+    for stop in stops {
+        mapper.add_scan(&stop.odometry, stop.compass, &stop.beams);
+    }
+    let runtime_s = started.elapsed().as_secs_f64();
+    let reference: Vec<Pose> = stops.iter().map(|s| s.truth).collect();
+    let report = report(&mapper, Some(&reference), Some(room), window, source, runtime_s);
+    Ok(MapRun { mapper, reference: Some(reference), report })
+}
+
+fn report(
+    mapper: &Mapper,
+    reference: Option<&[Pose]>,
+    room: Option<&Room>,
+    window: ClipWindow,
+    source: &str,
+    runtime_s: f64,
+) -> Report {
+    let odometry = reference.map(|r| trajectory_errors(mapper.odometry_poses(), r));
+    let corrected = reference.map(|r| trajectory_errors(mapper.corrected_poses(), r));
+    let walls = room.map(|room| wall_agreement(mapper.grid(), room));
+    let poses = (0..mapper.corrected_poses().len())
+        .map(|k| PoseRecord {
+            index: k,
+            odometry: to_xy_yaw(&mapper.odometry_poses()[k]),
+            corrected: to_xy_yaw(&mapper.corrected_poses()[k]),
+            reference: reference.and_then(|r| r.get(k)).map(to_xy_yaw),
+            matched: mapper.matches()[k].is_some_and(|m| m.accepted),
+        })
+        .collect::<Vec<_>>();
+    Report {
+        source: source.to_string(),
+        scans: poses.len(),
+        matched_scans: poses.iter().filter(|p| p.matched).count(),
+        cell_m: mapper.grid().cell_m(),
+        range_window_m: [window.min_m, window.max_m],
+        corrected: mapper.params.correct,
+        runtime_s,
+        mean_pos_error_odometry_m: odometry.map(|e| e.mean_pos_error_m),
+        mean_pos_error_corrected_m: corrected.map(|e| e.mean_pos_error_m),
+        mean_heading_error_odometry_deg: odometry.map(|e| e.mean_heading_error_deg),
+        mean_heading_error_corrected_deg: corrected.map(|e| e.mean_heading_error_deg),
+        odometry_errors: odometry,
+        corrected_errors: corrected,
+        wall_cell_precision: walls.map(|w| w.precision),
+        wall_cell_recall: walls.map(|w| w.recall),
+        poses,
+    }
+}
+
+/// Errors writing a run's outputs.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// The map files.
+    #[error(transparent)]
+    Map(#[from] MapFileError),
+    /// The PNG, the report or the folder.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
+impl MapRun {
+    /// Writes `DIR/map.pgm`, `DIR/map.yaml`, `DIR/map.png` (odometry red, corrected blue,
+    /// reference green) and `DIR/report.json`, creating `DIR` if needed.
+    ///
+    /// # Errors
+    ///
+    /// [`OutputError`] naming the file that could not be written.
+    pub fn write_outputs(&self, dir: &Path) -> Result<(), OutputError> {
+        let io = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| OutputError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        MapImage::from_grid(self.mapper.grid(), "map.pgm").write(dir, "map")?;
+        let mut trajectories = vec![
+            Trajectory { poses: self.mapper.odometry_poses(), rgb: ODOMETRY_RGB },
+            Trajectory { poses: self.mapper.corrected_poses(), rgb: CORRECTED_RGB },
+        ];
+        if let Some(reference) = &self.reference {
+            trajectories.insert(1, Trajectory { poses: reference, rgb: REFERENCE_RGB });
+        }
+        let png = dir.join("map.png");
+        MapCanvas::new(self.mapper.grid(), &trajectories).write_png(&png).map_err(io(&png))?;
+        let json = dir.join("report.json");
+        let text = serde_json::to_string_pretty(&self.report).map_err(|e| OutputError::Io {
+            path: json.display().to_string(),
+            source: std::io::Error::other(e),
+        })?;
+        std::fs::write(&json, text).map_err(io(&json))
+    }
+}
