@@ -26,9 +26,25 @@
 //!
 //! # Numbers
 //!
-//! With the default 11 support points a [`Planner`] is 116 bytes (`8·POINTS + 28`). Setup
-//! evaluates the profile about `2·POINTS` times with `u64` arithmetic. The per-step path is
-//! 8/16/32-bit adds and compares only (see the measurements in the repository's benches).
+//! - **RAM**: a [`Planner`] with the default 13 support points is 115 bytes on AVR (120 on a
+//!   64-bit host, padding): `6·POINTS + 37`. Two of them fit the ATmega328P's 2 KB easily.
+//! - **Per step** ([`Planner::next_interval`]): 8- and 16-bit adds, subtracts and compares only;
+//!   no multiplication, division, 32/64-bit arithmetic or float. On an ATmega328P at 16 MHz
+//!   (simavr, `opt-level = "s"`, LTO, measured with Timer1 around a non-inlined call, call
+//!   included): cruising 54 cycles, accelerating 158 and decelerating 164 typically; the step
+//!   that also crosses a support point and starts the next part of the plan (e.g. the top of
+//!   the ramp) takes up to 290; at the target, 25. Averaged over a 6400-step move with a
+//!   reversal, a speed change and short moves: 74–90 cycles. So at 16 MHz the planner keeps up
+//!   with steps 290 cycles (18 µs, 4.5 ticks at 250 kHz) apart, about 55 000 steps/s.
+//! - **Setup** ([`Planner::try_new`]; `u64` arithmetic, about 3 profile evaluations per
+//!   support point): on the same AVR 0.57 M cycles (36 ms) linear, 0.92 M (57 ms) S-curve,
+//!   1.25 M (78 ms) exponential. Commands ([`Planner::move_to`] and friends) are a few 32-bit
+//!   operations; [`Planner::try_set_speed`] adds one `u64` division and a table scan.
+//! - **Accuracy**: between support points the interval is a straight line in the step index.
+//!   Against the ideal time between steps `k` and `k + 1`, the default table stays within
+//!   about 5 % for `n_0/n_s <= 10` and within 17 % for `n_0/n_s = 50`; on the convex parts of a
+//!   curve the chord lies above it, so the motion there is gentler, not harsher. 32 points keep
+//!   every tested case within 3.5 % (see `tests/accuracy.rs`).
 //!
 //! # Example
 //!

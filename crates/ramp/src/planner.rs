@@ -114,9 +114,9 @@ enum Phase {
 
 /// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
 ///
-/// `size_of::<Planner>()` is 118 bytes with the default 13 points (`6·POINTS + 40`), so two
-/// fit easily in the ATmega328P's 2 KB of SRAM. More points follow the curve more closely (see
-/// the crate docs).
+/// `size_of::<Planner>()` is 115 bytes on AVR with the default 13 points (`6·POINTS + 37`;
+/// 120 on a 64-bit host, padding), so two fit easily in the ATmega328P's 2 KB of SRAM. More
+/// points follow the curve more closely (see the crate docs).
 ///
 /// # Units
 ///
@@ -778,5 +778,136 @@ impl<const POINTS: usize> Planner<POINTS> {
         let mut probe = *self;
         probe.seek(ramp_index);
         probe.interval
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Profile;
+
+    fn planner<const POINTS: usize>() -> Planner<POINTS> {
+        Planner::try_new(Params {
+            profile: Profile::Linear { accel_steps_per_s2: 40_000 },
+            start_stop_rate_steps_per_s: 500,
+            target_rate_steps_per_s: 1000,
+            timer_hz: 250_000,
+        })
+        .unwrap()
+    }
+
+    fn intervals<const POINTS: usize>(planner: &mut Planner<POINTS>) -> Vec<u16> {
+        core::iter::from_fn(|| planner.next_interval()).map(|step| step.interval_ticks).collect()
+    }
+
+    #[test]
+    fn planner_should_fit_the_ram_budget() {
+        assert!(core::mem::size_of::<Planner>() <= 120);
+        assert_eq!(core::mem::size_of::<Segment>(), 6);
+    }
+
+    #[test]
+    fn try_new_should_build_the_fixture_table() {
+        // J = (1000² − 500²) / (2·40 000) = 9.375 steps: 9 ramp steps from 500 to 1000 /s.
+        let planner = planner::<4>();
+        let points: Vec<_> = planner.support_points().map(|p| (p.step, p.interval_ticks)).collect();
+        assert_eq!(points.first(), Some(&(0, 500)));
+        assert_eq!(points.last(), Some(&(9, 250)));
+        assert_eq!(points.len(), 4);
+        assert_eq!(planner.ramp_steps(), 9);
+    }
+
+    #[test]
+    fn move_should_be_a_mirrored_valley() {
+        let mut planner = planner::<4>();
+        planner.move_to(30);
+        let steps = intervals(&mut planner);
+        assert_eq!(steps.len(), 30);
+        let ramp: Vec<u16> = (0..9).map(|j| planner.interval_at(j)).collect();
+        assert_eq!(&steps[..9], &ramp[..]);
+        assert!(steps[9..21].iter().all(|&interval| interval == 250));
+        let braking: Vec<u16> = ramp.iter().rev().copied().collect();
+        assert_eq!(&steps[21..], &braking[..]);
+        assert_eq!(planner.position_steps(), 30);
+        assert!(planner.is_idle());
+    }
+
+    #[test]
+    fn next_interval_should_return_none_when_idle() {
+        let mut planner = planner::<13>();
+        assert_eq!(planner.next_interval(), None);
+        assert_eq!(planner.current_interval_ticks(), None);
+        planner.move_by(1);
+        assert_eq!(
+            planner.next_interval(),
+            Some(Step { interval_ticks: 500, direction: Direction::Forward })
+        );
+        assert_eq!(planner.current_interval_ticks(), Some(500));
+        assert_eq!(planner.next_interval(), None);
+        assert_eq!(planner.current_interval_ticks(), None);
+    }
+
+    #[test]
+    fn move_to_behind_should_reverse_at_the_start_stop_rate() {
+        let mut planner = planner::<13>();
+        planner.move_to(100);
+        for _ in 0..50 {
+            planner.next_interval();
+        }
+        assert_eq!(planner.ramp_index(), 9);
+        planner.move_to(0);
+        let mut previous = None;
+        let mut reversals = 0;
+        while let Some(step) = planner.next_interval() {
+            if let Some(Step { direction, interval_ticks }) = previous {
+                if direction != step.direction {
+                    reversals += 1;
+                    assert_eq!((interval_ticks, step.interval_ticks), (500, 500));
+                }
+            }
+            previous = Some(step);
+        }
+        assert_eq!(reversals, 1);
+        assert_eq!(planner.position_steps(), 0);
+    }
+
+    #[test]
+    fn stop_should_brake_along_the_ramp() {
+        let mut planner = planner::<13>();
+        planner.move_to(1000);
+        for _ in 0..20 {
+            planner.next_interval();
+        }
+        planner.stop();
+        assert_eq!(planner.target_steps(), 20 + 9);
+        let steps = intervals(&mut planner);
+        assert_eq!(steps.len(), 9);
+        assert_eq!(steps.last(), Some(&500));
+        assert_eq!(planner.position_steps(), 29);
+    }
+
+    #[test]
+    fn set_position_should_keep_the_motion() {
+        let mut planner = planner::<13>();
+        planner.move_to(40);
+        for _ in 0..10 {
+            planner.next_interval();
+        }
+        planner.set_position(1000);
+        assert_eq!(planner.position_steps(), 1000);
+        assert_eq!(planner.target_steps(), 1030);
+        assert_eq!(intervals(&mut planner).len(), 30);
+    }
+
+    #[test]
+    fn long_cruise_should_run_in_chunks_without_losing_steps() {
+        let mut planner = planner::<13>();
+        planner.move_to(200_000);
+        let mut count = 0u32;
+        while planner.next_interval().is_some() {
+            count += 1;
+        }
+        assert_eq!(count, 200_000);
+        assert_eq!(planner.position_steps(), 200_000);
     }
 }

@@ -26,6 +26,11 @@ use crate::{MAX_RATE_STEPS_PER_S, Params, PlanError, Profile};
 /// One in Q16.16: the end of the ramp parameter `u`.
 pub(crate) const UNIT_Q16: u32 = 1 << 16;
 
+/// Where in its time span a segment is probed for a split, in quarters: only the middle. (Also
+/// probing ¼ and ¾ improved the worst deviation by well under a percentage point, at 2.5 times
+/// the setup cost.)
+const PROBES: [u32; 1] = [2];
+
 /// The exponential ramp is cut at `t = EXP_HORIZON_TAU · τ`.
 const EXP_HORIZON_TAU: u32 = 5;
 
@@ -217,7 +222,7 @@ impl Builder {
         Ok(Point { step: point.step, ..refined })
     }
 
-    /// The split point of the segment `a..b`: of the probes at ¼, ½ and ¾ of its time span
+    /// The split point of the segment `a..b`: of the probes at [`PROBES`] of its time span
     /// (each bisected further in time until its step lies strictly inside), the one where the
     /// chord `a–b` is furthest from the curve, relatively; error 0 within a tick.
     fn candidate(&self, a: Point, b: Point) -> Result<Candidate, PlanError> {
@@ -227,7 +232,7 @@ impl Builder {
         }
         // b.u > a.u, both <= 2^16: the quarter points cannot overflow.
         let span = b.u_q16.wrapping_sub(a.u_q16);
-        for quarter in 1..=3 {
+        for quarter in PROBES {
             let first = a.u_q16.wrapping_add((span >> 2).wrapping_mul(quarter));
             if let Some(candidate) = self.probe(a, b, first)? {
                 if candidate.error_q16 > best.error_q16 {
