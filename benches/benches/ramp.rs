@@ -98,7 +98,7 @@ fn setup(c: &mut Criterion) {
     let mut group = c.benchmark_group("ramp setup");
     for (name, profile) in profiles() {
         group.bench_function(format!("emr-ramp {name}"), |b| {
-            b.iter(|| Planner::<13>::try_new(black_box(params(profile))).unwrap());
+            b.iter(|| Planner::<12>::try_new(black_box(params(profile))).unwrap());
         });
     }
     group.finish();

@@ -26,25 +26,27 @@
 //!
 //! # Numbers
 //!
-//! - **RAM**: a [`Planner`] with the default 13 support points is 115 bytes on AVR (120 on a
-//!   64-bit host, padding): `6·POINTS + 37`. Two of them fit the ATmega328P's 2 KB easily.
+//! - **RAM**: a [`Planner`] with the default 12 support points is 119 bytes on AVR (120 on a
+//!   64-bit host): `6·POINTS + 47`. Two of them fit the ATmega328P's 2 KB easily.
 //! - **Per step** ([`Planner::next_interval`]): 8- and 16-bit adds, subtracts and compares only;
 //!   no multiplication, division, 32/64-bit arithmetic or float. On an ATmega328P at 16 MHz
-//!   (simavr, `opt-level = "s"`, LTO, measured with Timer1 around a non-inlined call, call
-//!   included): cruising 54 cycles, accelerating 158 and decelerating 164 typically; the step
-//!   that also crosses a support point and starts the next part of the plan (e.g. the top of
-//!   the ramp) takes up to 290; at the target, 25. Averaged over a 6400-step move with a
-//!   reversal, a speed change and short moves: 74–90 cycles. So at 16 MHz the planner keeps up
-//!   with steps 290 cycles (18 µs, 4.5 ticks at 250 kHz) apart, about 55 000 steps/s.
-//! - **Setup** ([`Planner::try_new`]; `u64` arithmetic, about 3 profile evaluations per
-//!   support point): on the same AVR 0.57 M cycles (36 ms) linear, 0.92 M (57 ms) S-curve,
-//!   1.25 M (78 ms) exponential. Commands ([`Planner::move_to`] and friends) are a few 32-bit
-//!   operations; [`Planner::try_set_speed`] adds one `u64` division and a table scan.
+//!   (simavr, `opt-level = "s"`, LTO; Timer1 at clk/1 read around a non-inlined call, so the
+//!   call is included): cruising 54 cycles, accelerating 128, decelerating 116; a step that
+//!   crosses a support point about 200–230; the rare step that also starts the next part of the
+//!   plan up to 280; at the target, 25. Averaged over a 6400-step move with a reversal, a speed
+//!   change and short moves: 67–77 cycles. So the planner keeps up with steps 280 cycles
+//!   (17.5 µs, 4.4 ticks at 250 kHz) apart, about 57 000 steps/s.
+//! - **Setup** ([`Planner::try_new`]; `u64` arithmetic, about 3–4 profile evaluations per
+//!   support point): on the same AVR 0.52 M cycles (33 ms) linear, 0.84 M (52 ms) S-curve,
+//!   1.12 M (70 ms) exponential; 1.5–3.5 µs on a desktop host. Commands ([`Planner::move_to`],
+//!   [`Planner::stop`], [`Planner::set_speed_limit`]) replan in about 430 cycles;
+//!   [`Planner::try_speed_limit`] (a 32-bit division and a table scan) only reads the planner,
+//!   so firmware can run it outside the critical section it shares with the step interrupt.
 //! - **Accuracy**: between support points the interval is a straight line in the step index.
 //!   Against the ideal time between steps `k` and `k + 1`, the default table stays within
-//!   about 5 % for `n_0/n_s <= 10` and within 17 % for `n_0/n_s = 50`; on the convex parts of a
-//!   curve the chord lies above it, so the motion there is gentler, not harsher. 32 points keep
-//!   every tested case within 3.5 % (see `tests/accuracy.rs`).
+//!   6.5 % for `n_0/n_s <= 10` and within 17 % up to `n_0/n_s = 80`; on the convex parts of a
+//!   curve the chord lies above it, so the motion there is gentler, not harsher. 32 points
+//!   keep every tested case within 3.5 % (see `tests/accuracy.rs`).
 //!
 //! # Example
 //!
@@ -97,6 +99,6 @@ mod table;
 
 pub use error::PlanError;
 pub use params::{MAX_RATE_STEPS_PER_S, Params, Profile};
-pub use planner::{Direction, Planner, Step, SupportPoint};
+pub use planner::{Direction, Planner, SpeedLimit, Step, SupportPoint};
 
 const _: () = assert!(core::mem::size_of::<Planner>() <= 120);

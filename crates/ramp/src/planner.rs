@@ -47,7 +47,7 @@
 //! Bresenham accumulator (adding `r`, modulo `L`) wraps; walking backwards undoes exactly that,
 //! so up and down are bit-for-bit mirror images.
 
-use crate::table::{build, interval_ticks_ceil};
+use crate::table::build;
 use crate::{Params, PlanError};
 
 /// Which way a step turns the motor.
@@ -79,6 +79,24 @@ pub struct SupportPoint {
     pub step: u16,
     /// The interval at that ramp index, in timer ticks.
     pub interval_ticks: u16,
+}
+
+/// A speed limit as a ramp index of one planner's table, from [`Planner::try_speed_limit`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SpeedLimit {
+    ramp_index: u16,
+}
+
+impl SpeedLimit {
+    /// The highest ramp index the planner may accelerate to.
+    ///
+    /// # Units
+    ///
+    /// Steps (of the acceleration table).
+    #[must_use]
+    pub fn ramp_index(self) -> u16 {
+        self.ramp_index
+    }
 }
 
 /// Reads a table entry; out of range reads 0 rather than panicking.
@@ -114,7 +132,7 @@ enum Phase {
 
 /// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
 ///
-/// `size_of::<Planner>()` is 115 bytes on AVR with the default 13 points (`6·POINTS + 37`;
+/// `size_of::<Planner>()` is 119 bytes on AVR with the default 12 points (`6·POINTS + 47`;
 /// 120 on a 64-bit host, padding), so two fit easily in the ATmega328P's 2 KB of SRAM. More
 /// points follow the curve more closely (see the crate docs).
 ///
@@ -125,22 +143,34 @@ enum Phase {
 // `repr(C)` keeps the per-step fields first: AVR's `ldd`/`std` reach 63 bytes from a pointer.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct Planner<const POINTS: usize = 13> {
+pub struct Planner<const POINTS: usize = 12> {
     /// The current part's per-step action.
     phase: Phase,
-    /// The segment holding `j`: `k_segment <= j < k_{segment+1}`, or the last point at `j = J`.
+    /// The cached segment `i`: `k_i <= j <= k_{i+1}`.
     segment: u8,
     direction: Direction,
+    /// Whether the direction reverses when the braking part ends.
+    reverse: bool,
     /// Steps left in the current part (a cruise runs in chunks of at most `u16::MAX`).
     phase_left: u16,
     /// The ramp index `j`.
     level: u16,
-    /// Bresenham accumulator of the current segment, `0 .. L`.
+    /// Bresenham accumulator of the cached segment, `0 .. L`.
     error: u16,
     /// `c(j)`.
     interval: u16,
     /// The interval of the last step returned, 0 when stopped.
     last_interval: u16,
+    /// `q` of the cached segment.
+    quotient: u16,
+    /// `r` of the cached segment.
+    remainder: u16,
+    /// `L − r` of the cached segment: the accumulator wraps when it reaches this.
+    headroom: u16,
+    /// `k_i` of the cached segment.
+    segment_start: u16,
+    /// `k_{i+1}` of the cached segment.
+    segment_end: u16,
     /// The highest ramp index allowed by the speed limit.
     level_cap: u16,
     /// `c_s`.
@@ -151,8 +181,6 @@ pub struct Planner<const POINTS: usize = 13> {
     accelerate_steps: u16,
     /// Deceleration steps of the plan not yet started.
     decelerate_steps: u16,
-    /// Whether the direction reverses when the braking part ends.
-    reverse: bool,
     /// Index of the last support point (`count − 1`).
     last_point: u8,
     /// Cruise steps of the plan not yet started.
@@ -209,27 +237,34 @@ impl<const POINTS: usize> Planner<POINTS> {
             }
         }
         let start_interval = entry(&table.intervals, 0);
-        Ok(Self {
+        let mut planner = Self {
             phase: Phase::Rest,
             segment: 0,
             direction: Direction::Forward,
+            reverse: false,
             phase_left: 0,
             level: 0,
             error: 0,
             interval: start_interval,
             last_interval: 0,
+            quotient: 0,
+            remainder: 0,
+            headroom: 0,
+            segment_start: 0,
+            segment_end: 0,
             level_cap: entry(&table.steps, last_point),
             start_interval,
             cruise_interval: entry(&table.intervals, last_point),
             accelerate_steps: 0,
             decelerate_steps: 0,
-            reverse: false,
             last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
             cruise_steps: 0,
             target: 0,
             timer_hz: params.timer_hz,
             segments,
-        })
+        };
+        planner.load_segment(0);
+        Ok(planner)
     }
 
     fn segment_at(&self, index: usize) -> Segment {
@@ -320,7 +355,7 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// Starts the next non-empty part of the plan (reversing after a brake if planned). The
     /// parts are used up in order, so the first non-empty count is the next part.
-    #[inline(never)]
+    #[inline(always)]
     fn advance(&mut self) {
         if self.reverse {
             self.reverse = false;
@@ -412,64 +447,82 @@ impl<const POINTS: usize> Planner<POINTS> {
         self.decelerate_steps = level.wrapping_add(accelerate);
     }
 
-    /// `j → j + 1`; the plan guarantees `j < J`.
-    #[inline(always)]
-    fn step_up(&mut self) {
-        let index = usize::from(self.segment);
-        let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) else {
-            return;
-        };
-        self.interval = self.interval.wrapping_sub(segment.quotient);
-        // error + r >= L, written without overflowing u16.
-        let headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
-        if self.error >= headroom {
-            self.error = self.error.wrapping_sub(headroom);
-            self.interval = self.interval.wrapping_sub(1);
+    /// Caches segment `index` (from support point `index` to `index + 1`) for the walk, with
+    /// the accumulator at 0; a flat table (one point) caches an empty segment.
+    fn load_segment(&mut self, index: usize) {
+        let segment = self.segment_at(index);
+        let end = if index < usize::from(self.last_point) {
+            self.segment_at(index.wrapping_add(1)).start
         } else {
-            self.error = self.error.wrapping_add(segment.remainder);
-        }
-        self.level = self.level.wrapping_add(1);
-        if self.level == next.start {
-            // The accumulator is back at 0 and the interval exactly c_{i+1}.
-            self.segment = self.segment.wrapping_add(1);
+            segment.start
+        };
+        self.segment = u8::try_from(index).unwrap_or(0);
+        self.quotient = segment.quotient;
+        self.remainder = segment.remainder;
+        self.headroom = end.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
+        self.segment_start = segment.start;
+        self.segment_end = end;
+        self.error = 0;
+    }
+
+    /// Moves the cache to the next segment, at its start.
+    #[inline(always)]
+    fn enter_next_segment(&mut self) {
+        self.segment = self.segment.wrapping_add(1);
+        self.cache_segment();
+    }
+
+    /// Moves the cache to the previous segment, at its end (where the accumulator is 0 too).
+    #[inline(always)]
+    fn enter_previous_segment(&mut self) {
+        self.segment = self.segment.wrapping_sub(1);
+        self.cache_segment();
+    }
+
+    /// [`load_segment`](Self::load_segment) for `self.segment`, which the walk keeps below
+    /// the last point: both ends are in the table.
+    #[inline(always)]
+    fn cache_segment(&mut self) {
+        let index = usize::from(self.segment);
+        if let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) {
+            self.quotient = segment.quotient;
+            self.remainder = segment.remainder;
+            self.headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
+            self.segment_start = segment.start;
+            self.segment_end = next.start;
             self.error = 0;
         }
     }
 
-    /// `j → j − 1`; the plan guarantees `j > 0`.
+    /// `j → j + 1`; the plan guarantees `j < J`.
+    #[inline(always)]
+    fn step_up(&mut self) {
+        if self.level == self.segment_end {
+            self.enter_next_segment();
+        }
+        self.interval = self.interval.wrapping_sub(self.quotient);
+        // error + r >= L, written without overflowing u16.
+        if self.error >= self.headroom {
+            self.error = self.error.wrapping_sub(self.headroom);
+            self.interval = self.interval.wrapping_sub(1);
+        } else {
+            self.error = self.error.wrapping_add(self.remainder);
+        }
+        self.level = self.level.wrapping_add(1);
+    }
+
+    /// `j → j − 1`; the plan guarantees `j > 0`. Undoes [`step_up`](Self::step_up) exactly.
     #[inline(always)]
     fn step_down(&mut self) {
-        let index = usize::from(self.segment);
-        match self.segments.get(index..index.wrapping_add(2)) {
-            Some(&[segment, next]) if self.level != segment.start => self.walk_down(segment, next),
-            // On a support point (the top one has no next entry).
-            _ => self.step_down_across(),
+        if self.level == self.segment_start {
+            self.enter_previous_segment();
         }
-    }
-
-    /// `j → j − 1` from a support point: continue at the end of the previous segment, where
-    /// the accumulator is 0.
-    #[cold]
-    #[inline(never)]
-    fn step_down_across(&mut self) {
-        self.segment = self.segment.wrapping_sub(1);
-        self.error = 0;
-        let index = usize::from(self.segment);
-        if let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) {
-            self.walk_down(segment, next);
-        }
-    }
-
-    /// Undoes one [`step_up`](Self::step_up) within `segment`.
-    #[inline(always)]
-    fn walk_down(&mut self, segment: Segment, next: Segment) {
-        self.interval = self.interval.wrapping_add(segment.quotient);
-        if self.error < segment.remainder {
-            let headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
-            self.error = self.error.wrapping_add(headroom);
+        self.interval = self.interval.wrapping_add(self.quotient);
+        if self.error < self.remainder {
+            self.error = self.error.wrapping_add(self.headroom);
             self.interval = self.interval.wrapping_add(1);
         } else {
-            self.error = self.error.wrapping_sub(segment.remainder);
+            self.error = self.error.wrapping_sub(self.remainder);
         }
         self.level = self.level.wrapping_sub(1);
     }
@@ -482,20 +535,20 @@ impl<const POINTS: usize> Planner<POINTS> {
     fn seek(&mut self, level: u16) {
         let last = usize::from(self.last_point);
         let level = level.min(self.segment_at(last).start);
-        let index = (0..=last).rev().find(|&i| self.segment_at(i).start <= level).unwrap_or(0);
-        let segment = self.segment_at(index);
+        // The segment with k_i <= j < k_{i+1}; at the top J, the last real segment (at its end).
+        let index = (0..last).rev().find(|&i| self.segment_at(i).start <= level).unwrap_or(0);
         let start_interval = self.point_intervals().nth(index).unwrap_or(self.start_interval);
+        self.load_segment(index);
         self.level = level;
-        self.segment = u8::try_from(index).unwrap_or(0);
-        self.error = 0;
         self.interval = start_interval;
-        if index == last {
+        if last == 0 {
             return;
         }
+        let segment = self.segment_at(index);
         let length = u32::from(self.length(index));
         let offset = u32::from(level.wrapping_sub(segment.start));
         let progress = u32::from(segment.remainder).wrapping_mul(offset);
-        // offset < length <= u16::MAX, so progress < 2^32 and every result fits in u16.
+        // offset <= length <= u16::MAX, so progress < 2^32 and every result fits in u16.
         self.error = u16::try_from(progress.checked_rem(length).unwrap_or(0)).unwrap_or(0);
         let whole = u32::from(segment.quotient)
             .wrapping_mul(offset)
@@ -532,22 +585,23 @@ impl<const POINTS: usize> Planner<POINTS> {
         found
     }
 
-    /// The interval of `rate_steps_per_s`, checked against the ramp's `c_0 ..= c_s`.
+    /// The interval of `rate_steps_per_s`, `ceil(timer_hz / rate)`, checked against the
+    /// ramp's `c_0 ..= c_s`.
     fn interval_for_rate(&self, rate_steps_per_s: u32) -> Result<u16, PlanError> {
         if rate_steps_per_s == 0 {
             return Err(PlanError::ZeroRate);
         }
-        let interval = interval_ticks_ceil(self.timer_hz, u64::from(rate_steps_per_s) << 8)
-            .ok_or(PlanError::RateOutOfRange)?;
-        if interval > u64::from(self.start_interval) || interval < u64::from(self.cruise_interval) {
+        let interval = self.timer_hz.div_ceil(rate_steps_per_s);
+        if interval > u32::from(self.start_interval) || interval < u32::from(self.cruise_interval) {
             return Err(PlanError::RateOutOfRange);
         }
         u16::try_from(interval).map_err(|_| PlanError::RateOutOfRange)
     }
 
-    /// Sets the speed limit: the planner accelerates no further than the highest ramp index
-    /// whose interval is at least `ceil(timer_hz / rate)`, and decelerates along the ramp if it
-    /// is faster. The shape of the ramp below the limit is unchanged.
+    /// The speed limit for `rate_steps_per_s` on this planner's ramp, for
+    /// [`set_speed_limit`](Self::set_speed_limit): the highest ramp index whose interval is at
+    /// least `ceil(timer_hz / rate)`. Reads the planner only, so firmware can compute it outside
+    /// the critical section it shares with the step interrupt.
     ///
     /// # Units
     ///
@@ -560,17 +614,43 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// # Errors
     ///
     /// [`PlanError::ZeroRate`] for 0; [`PlanError::RateOutOfRange`] if the interval of `rate`
-    /// lies outside `c_0 ..= c_s` (the rate outside about `n_s ..= n_0`). The limit is then
-    /// unchanged.
+    /// lies outside `c_0 ..= c_s` (the rate outside about `n_s ..= n_0`).
     ///
     /// # Cost
     ///
-    /// One `u64` division and a scan of the table; not for every step.
-    pub fn try_set_speed(&mut self, rate_steps_per_s: u32) -> Result<(), PlanError> {
+    /// One 32-bit division, a scan of the table with a 32-bit product per support point and
+    /// one more division: some thousands of AVR cycles. Not for every step.
+    pub fn try_speed_limit(&self, rate_steps_per_s: u32) -> Result<SpeedLimit, PlanError> {
         let interval = self.interval_for_rate(rate_steps_per_s)?;
+        Ok(SpeedLimit { ramp_index: self.level_for_interval(interval) })
+    }
+
+    /// Applies a limit from [`try_speed_limit`](Self::try_speed_limit): the planner
+    /// accelerates no further than its ramp index and decelerates along the ramp if it is
+    /// faster. The shape of the ramp below the limit is unchanged.
+    ///
+    /// # Cost
+    ///
+    /// A replan: a few 32-bit operations (about 430 AVR cycles).
+    pub fn set_speed_limit(&mut self, limit: SpeedLimit) {
         let remaining = self.remaining();
-        self.level_cap = self.level_for_interval(interval);
+        self.level_cap = limit.ramp_index.min(self.ramp_steps());
         self.plan(remaining);
+    }
+
+    /// [`try_speed_limit`](Self::try_speed_limit) and [`set_speed_limit`](Self::set_speed_limit)
+    /// in one call.
+    ///
+    /// # Units
+    ///
+    /// Steps per second.
+    ///
+    /// # Errors
+    ///
+    /// As [`try_speed_limit`](Self::try_speed_limit); the limit is then unchanged.
+    pub fn try_set_speed(&mut self, rate_steps_per_s: u32) -> Result<(), PlanError> {
+        let limit = self.try_speed_limit(rate_steps_per_s)?;
+        self.set_speed_limit(limit);
         Ok(())
     }
 
@@ -834,7 +914,7 @@ mod tests {
 
     #[test]
     fn next_interval_should_return_none_when_idle() {
-        let mut planner = planner::<13>();
+        let mut planner = planner::<12>();
         assert_eq!(planner.next_interval(), None);
         assert_eq!(planner.current_interval_ticks(), None);
         planner.move_by(1);
@@ -849,7 +929,7 @@ mod tests {
 
     #[test]
     fn move_to_behind_should_reverse_at_the_start_stop_rate() {
-        let mut planner = planner::<13>();
+        let mut planner = planner::<12>();
         planner.move_to(100);
         for _ in 0..50 {
             planner.next_interval();
@@ -873,7 +953,7 @@ mod tests {
 
     #[test]
     fn stop_should_brake_along_the_ramp() {
-        let mut planner = planner::<13>();
+        let mut planner = planner::<12>();
         planner.move_to(1000);
         for _ in 0..20 {
             planner.next_interval();
@@ -888,7 +968,7 @@ mod tests {
 
     #[test]
     fn set_position_should_keep_the_motion() {
-        let mut planner = planner::<13>();
+        let mut planner = planner::<12>();
         planner.move_to(40);
         for _ in 0..10 {
             planner.next_interval();
@@ -901,7 +981,7 @@ mod tests {
 
     #[test]
     fn long_cruise_should_run_in_chunks_without_losing_steps() {
-        let mut planner = planner::<13>();
+        let mut planner = planner::<12>();
         planner.move_to(200_000);
         let mut count = 0u32;
         while planner.next_interval().is_some() {

@@ -93,10 +93,10 @@ fn cases() -> Vec<Params> {
 #[test]
 fn default_table_must_track_the_ideal_curves() {
     for params in cases() {
-        let (error, steps) = worst_error::<13>(params).unwrap();
+        let (error, steps) = worst_error::<12>(params).unwrap();
         let (fine, _) = worst_error::<32>(params).unwrap();
         println!(
-            "{:?} n_s={} n_0={} J={steps}: 13 points {:.2} %, 32 points {:.2} %",
+            "{:?} n_s={} n_0={} J={steps}: 12 points {:.2} %, 32 points {:.2} %",
             params.profile,
             params.start_stop_rate_steps_per_s,
             params.target_rate_steps_per_s,
