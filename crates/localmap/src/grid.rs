@@ -316,12 +316,21 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, T: SineTable> TernaryGrid<B, T> {
 }
 
 /// Raises cell `index` of a packed 2-bit grid to at least `state`.
+///
+/// The masks are constants per position in the byte: the AVR shifts by a variable amount one
+/// bit at a time.
 pub(crate) fn raise(bytes: &mut [u8], index: u16, state: CellState) {
     let Some(byte) = bytes.get_mut(usize::from(index >> 2)) else { return };
-    let shift = (index & 3) << 1;
-    let current = CellState::from_bits(*byte >> shift);
-    if state > current {
-        *byte = (*byte & !(0b11 << shift)) | (state.to_bits() << shift);
+    let bits = state.to_bits();
+    let (mask, value) = match index & 3 {
+        0 => (0b0000_0011, bits),
+        1 => (0b0000_1100, bits << 2),
+        2 => (0b0011_0000, bits << 4),
+        _ => (0b1100_0000, bits << 6),
+    };
+    // Both in place: comparing the masked bytes compares the states.
+    if value > *byte & mask {
+        *byte = (*byte & !mask) | value;
     }
 }
 

@@ -22,10 +22,11 @@
 //! Per reading: the sine and cosine (see [`trig`](crate::trig)), then per axis one 16×16→32
 //! multiplication for the offset, one for the division by `l_r` (the reciprocal
 //! `⌊(2^16 − 1)/l_r⌋` is computed once, at construction), one 16-bit multiplication and a
-//! comparison to correct the quotient. No division, no `i64`, no float.
+//! comparison to correct the quotient. No division, no `i64`, no float. About 1000 cycles on
+//! an ATmega328P (measured in the simulator; see the crate docs).
 
 use crate::error::GridError;
-use crate::trig::{BuiltinSineTable, SignedQ15, SineTable, sin_cos};
+use crate::trig::{BuiltinSineTable, SignedQ15, SineTable, mul_u16_wide, sin_cos};
 
 /// The largest maximum range `l_mmax`, millimetres: the shifted positions `0 ..= 2·l_mmax`
 /// then fit a `u16`.
@@ -240,6 +241,11 @@ impl<T: SineTable> Rasteriser<T> {
         Cell { x: self.origin_cells, y: self.origin_cells }
     }
 
+    /// `⌊(2^16 − 1) / l_r⌋`, the reciprocal the divisions by `l_r` multiply with.
+    pub(crate) fn cell_reciprocal(&self) -> u16 {
+        self.cell_reciprocal
+    }
+
     /// The sine table.
     #[must_use]
     pub fn table(&self) -> &T {
@@ -316,17 +322,19 @@ impl<T: SineTable> Rasteriser<T> {
 
     /// `min(⌊(l_mmax·2^15 ± |s|·l_m) / (l_r·2^15)⌋, W − 1)` for `l_m ≤ l_mmax`.
     fn coordinate(&self, direction: SignedQ15, range_mm: u16) -> u16 {
-        let base_q15 = u32::from(self.max_range_mm) << 15;
-        // |s| ≤ 2^15 and l_m ≤ l_mmax ≤ 2^15 − 1: the offset is below 2^30 and at most the base.
-        let offset_q15 = u32::from(direction.magnitude).wrapping_mul(u32::from(range_mm));
-        let position_q15 = if direction.negative {
-            base_q15.saturating_sub(offset_q15)
+        // |s| ≤ 2^15 and l_m ≤ l_mmax < 2^15: the offset P = |s|·l_m is below 2^30.
+        let offset_q15 = mul_u16_wide(direction.magnitude, range_mm);
+        // ⌊(l_mmax·2^15 + P) / 2^15⌋ = l_mmax + ⌊P / 2^15⌋ and
+        // ⌊(l_mmax·2^15 − P) / 2^15⌋ = l_mmax − ⌈P / 2^15⌉; then ⌊⌊x / 2^15⌋ / l_r⌋ = ⌊x / (l_r·2^15)⌋.
+        let position_mm = if direction.negative {
+            // P + 2^15 − 1 < 2^31; ⌈P / 2^15⌉ ≤ l_m ≤ l_mmax, so the difference is ≥ 0.
+            let offset_mm = offset_q15.wrapping_add((1 << 15) - 1) >> 15;
+            self.max_range_mm.saturating_sub(u16::try_from(offset_mm).unwrap_or(u16::MAX))
         } else {
-            // Both terms below 2^30: no overflow.
-            base_q15.wrapping_add(offset_q15)
+            // ⌊P / 2^15⌋ ≤ l_m ≤ l_mmax: the sum is at most 2·l_mmax ≤ 65534.
+            let offset_mm = offset_q15 >> 15;
+            self.max_range_mm.saturating_add(u16::try_from(offset_mm).unwrap_or(u16::MAX))
         };
-        // ⌊⌊P / 2^15⌋ / l_r⌋ = ⌊P / (l_r·2^15)⌋; the position is 0 ..= 2·l_mmax ≤ 65534 mm.
-        let position_mm = u16::try_from(position_q15 >> 15).unwrap_or(u16::MAX);
         self.cell_of_position_floor(position_mm)
     }
 
@@ -339,8 +347,8 @@ impl<T: SineTable> Rasteriser<T> {
     /// than `p / 2^16 < 1`: it is the quotient or one less, and one comparison of the
     /// remainder decides. Checked against an `i128` oracle in the tests.
     pub(crate) fn cell_of_position_floor(&self, position_mm: u16) -> u16 {
-        // p < 2^16 and m < 2^16: the product fits u32; the estimate is at most p.
-        let product = u32::from(position_mm).wrapping_mul(u32::from(self.cell_reciprocal));
+        // p < 2^16 and m < 2^16: the high half of the product is the estimate, at most p.
+        let product = mul_u16_wide(position_mm, self.cell_reciprocal);
         let estimate = u16::try_from(product >> 16).unwrap_or(u16::MAX);
         // estimate · l_r ≤ p: neither the product nor the difference wraps.
         let remainder = position_mm.wrapping_sub(estimate.wrapping_mul(self.cell_mm));

@@ -9,18 +9,21 @@
 //!
 //! # Cost per chunk
 //!
-//! - 1-bit grid: O(samples). Each reading costs one [`Rasteriser::cell_of`] and a compare.
+//! Every reading first passes a cheap test (its half-plane and range against the chunk's rows,
+//! one multiplication, no sine) that skips it when its beam cannot reach the chunk; then:
+//!
+//! - 1-bit grid: O(samples). A reading costs one [`Rasteriser::cell_of`] and a compare.
 //! - 2-bit grid: O(samples · rows), `rows` the rows the chunk touches (for `c` chunk bytes at
-//!   most `⌈4c / W⌉ + 1`: 4 for 48 bytes of a 64-wide grid, 2 for a 255-wide one). Each
-//!   reading costs its end cell, a reject test on its row span, and per touched row the
-//!   closed form of its Bresenham line (at most two 16-bit divisions) plus one masked update
-//!   per byte of its run inside the chunk. The beam is never walked.
+//!   most `⌈4c / W⌉ + 1`: 4 for 48 bytes of a 64-wide grid, 2 for a 255-wide one). A reading
+//!   costs its end cell, and per touched row the closed form of its Bresenham line (at most
+//!   two 16-bit divisions) plus one masked update per byte of its run inside the chunk. The
+//!   beam is never walked.
 //!
 //! Nothing is allocated and nothing is kept between chunks.
 
 use crate::grid::{CellState, raise};
 use crate::raster::{GridKind, Rasteriser, Sample};
-use crate::trig::SineTable;
+use crate::trig::{SineTable, mul_u16_wide, normalise_turn};
 
 impl<T: SineTable> Rasteriser<T> {
     /// Fills `out` with the bytes from `offset_bytes` of the packed grid of `kind` that holds
@@ -86,8 +89,13 @@ impl<T: SineTable> Rasteriser<T> {
         // Chunks are at most 16 257 bytes: the bit numbers fit u32.
         let first_bit = u32::from(offset_bytes).wrapping_mul(8);
         let chunk_bits = u32::try_from(chunk.len()).unwrap_or(0).wrapping_mul(8);
+        let end_bit = first_bit.saturating_add(chunk_bits).min(u32::from(self.cell_count()));
+        if first_bit >= end_bit {
+            return;
+        }
+        let rows = self.rows_of_cells(first_bit, end_bit);
         for sample in samples {
-            if sample.range_mm == Sample::NO_RETURN_MM {
+            if sample.range_mm == Sample::NO_RETURN_MM || !self.may_reach_rows(sample, rows) {
                 continue;
             }
             let Some(cell) = self.cell_of(sample.angle_cdeg, sample.range_mm) else { continue };
@@ -117,9 +125,11 @@ impl<T: SineTable> Rasteriser<T> {
             return;
         }
         // Once per chunk: the rows it touches.
-        let first_row = first_cell.checked_div(width).unwrap_or(0);
-        let last_row = end_cell.wrapping_sub(1).checked_div(width).unwrap_or(0);
+        let (first_row, last_row) = self.rows_of_cells(first_cell, end_cell);
         for sample in samples {
+            if !self.may_reach_rows(sample, (first_row, last_row)) {
+                continue;
+            }
             let beam = self.beam(sample.angle_cdeg, sample.range_mm);
             let (low_row, high_row) = beam.cells.row_span();
             let from_row = first_row.max(u32::from(low_row));
@@ -148,6 +158,43 @@ impl<T: SineTable> Rasteriser<T> {
                 }
             }
         }
+    }
+}
+
+impl<T: SineTable> Rasteriser<T> {
+    /// The first and last row of the cells `first_cell .. end_cell` (`first_cell < end_cell`):
+    /// two divisions, once per chunk.
+    fn rows_of_cells(&self, first_cell: u32, end_cell: u32) -> (u32, u32) {
+        let width = u32::from(self.width_cells());
+        let first_row = first_cell.checked_div(width).unwrap_or(0);
+        let last_row = end_cell.saturating_sub(1).checked_div(width).unwrap_or(0);
+        (first_row, last_row)
+    }
+
+    /// Whether the beam of `sample` can touch a row of `first_row ..= last_row`, from the
+    /// angle's half-plane and the range alone (no sine): a cheap test that skips most readings
+    /// for chunks away from the origin row, and never skips one that touches the rows.
+    ///
+    /// The beam's rows lie between the origin row `o` and its end row; the end row is at least
+    /// `o` when `cos α ≥ 0` (|α| ≤ 90°) and at most `o` otherwise, and differs from `o` by at
+    /// most `⌊l_m / l_r⌋ + 1`, which the estimate of the reciprocal bounds by `estimate + 2`.
+    fn may_reach_rows(&self, sample: Sample, (first_row, last_row): (u32, u32)) -> bool {
+        let range_mm = if sample.range_mm == Sample::NO_RETURN_MM {
+            self.max_range_mm()
+        } else {
+            sample.range_mm.min(self.max_range_mm())
+        };
+        let estimate = mul_u16_wide(range_mm, self.cell_reciprocal()) >> 16;
+        let reach = estimate.saturating_add(2);
+        let origin = u32::from(self.origin_cell().y);
+        // cos α ≤ 0 from 90° to 270° of the normalised turn.
+        let turn = normalise_turn(sample.angle_cdeg);
+        let (low, high) = if (9000..=27_000).contains(&turn) {
+            (origin.saturating_sub(reach), origin)
+        } else {
+            (origin, origin.saturating_add(reach))
+        };
+        low <= last_row && first_row <= high
     }
 }
 

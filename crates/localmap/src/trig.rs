@@ -12,12 +12,14 @@
 //! An angle in hundredths of a degree (any `i16`) is normalised to `0 ≤ a < 36000` (one
 //! conditional addition of 36000), folded into the quarter wave `0 ≤ r ≤ 9000`, split into the
 //! table index `i = ⌊r / 50⌋` and the fraction `f = r − 50·i` (a multiply and a shift, exact
-//! over the range, see [`div50_floor`]), and interpolated linearly:
+//! over the range), and interpolated linearly:
 //!
 //! `s = t[i] + round((t[i+1] − t[i]) · f / 50)`, halves rounded up.
 //!
-//! Cost per value: two table reads, two 16×16→32 multiplications, shifts and adds; no
-//! division, no `i64`, no float.
+//! The cosine is the sine of `90° − r`, whose index and fraction follow from `i` and `f`
+//! without a second split. Cost for the pair (sine and cosine, as the rasteriser needs them):
+//! four table reads, three 16×16→32 multiplications done as 8×8-bit products, shifts and adds;
+//! no division, no `i64`, no float.
 //!
 //! # Accuracy
 //!
@@ -48,6 +50,12 @@ pub const QUARTER_SINE_LEN: usize = 181;
 
 /// A quarter turn, hundredths of a degree.
 const QUARTER_CDEG: u16 = 9000;
+
+/// Half a turn, hundredths of a degree.
+const HALF_TURN_CDEG: u16 = 18_000;
+
+/// Three quarters of a turn, hundredths of a degree.
+const THREE_QUARTERS_CDEG: u16 = 27_000;
 
 /// A full turn, hundredths of a degree.
 const TURN_CDEG: u16 = 36_000;
@@ -224,8 +232,7 @@ pub fn cos_q15_round(angle_cdeg: i16) -> i32 {
 pub fn normalise_cdeg(angle_cdeg: i16) -> i16 {
     let turn = normalise_turn(angle_cdeg);
     // turn < 36000, so turn − 36000 ≥ −35999 fits i32 and the result fits i16 (|·| ≤ 18000).
-    let half_turn = TURN_CDEG / 2;
-    let signed = if turn > half_turn {
+    let signed = if turn > HALF_TURN_CDEG {
         i32::from(turn).wrapping_sub(i32::from(TURN_CDEG))
     } else {
         i32::from(turn)
@@ -261,6 +268,22 @@ pub(crate) fn normalise_turn(angle_cdeg: i16) -> u16 {
     u16::try_from(turn).unwrap_or(0)
 }
 
+/// `a · b` without overflow, from four 8×8-bit products.
+///
+/// The AVR multiplies 8 × 8 bits in hardware; a plain `u32` product calls a 32 × 32-bit
+/// routine. Exact (checked against `u32` multiplication in the tests).
+pub(crate) fn mul_u16_wide(a: u16, b: u16) -> u32 {
+    let [a_low, a_high] = a.to_le_bytes();
+    let [b_low, b_high] = b.to_le_bytes();
+    // Each 8 × 8-bit product is below 2^16; the two middle ones sum below 2^17.
+    let low = u16::from(a_low).wrapping_mul(u16::from(b_low));
+    let high = u16::from(a_high).wrapping_mul(u16::from(b_high));
+    let middle = u32::from(u16::from(a_low).wrapping_mul(u16::from(b_high)))
+        .wrapping_add(u32::from(u16::from(a_high).wrapping_mul(u16::from(b_low))));
+    // The sum is a · b < 2^32: no wrap.
+    (u32::from(high) << 16).wrapping_add(middle << 8).wrapping_add(u32::from(low))
+}
+
 /// `⌊value / 50⌋` by a multiplication and a shift.
 ///
 /// # Rounding
@@ -269,22 +292,19 @@ pub(crate) fn normalise_turn(angle_cdeg: i16) -> u16 {
 /// product overshoots `value / 50` by less than `1/50` (the smallest step of its fractional part)
 /// while `6 · value < 2^18`. Checked for every such value in the tests.
 pub(crate) fn div50_floor(value: u16) -> u16 {
-    // value · 5243 < 2^16 · 2^13 = 2^29: no overflow in u32; the quotient is below 2^11.
-    let quotient = u32::from(value).wrapping_mul(5243) >> 18;
-    u16::try_from(quotient).unwrap_or(u16::MAX)
+    // value · 5243 < 2^16 · 2^13 = 2^29; the high half shifted by two more is below 2^11.
+    let high = mul_u16_wide(value, 5243) >> 16;
+    u16::try_from(high).unwrap_or(u16::MAX) >> 2
 }
 
-/// The sine of `r` hundredths of a degree, `0 ≤ r ≤ 9000`, in Q1.15 (magnitude only).
-fn quarter_sine<T: SineTable + ?Sized>(table: &T, r_cdeg: u16) -> u16 {
-    let index = div50_floor(r_cdeg);
-    // index ≤ 180, so 50 · index ≤ 9000 ≤ r: no wrap.
-    let fraction = r_cdeg.wrapping_sub(index.wrapping_mul(TABLE_STEP_CDEG));
+/// The sine at table index `index` plus `fraction` hundredths of a degree, `fraction < 50`,
+/// in Q1.15 (magnitude only); `index ≤ 180`, and `index < 180` when `fraction > 0`.
+fn interpolate<T: SineTable + ?Sized>(table: &T, index: u16, fraction: u16) -> u16 {
     let index = usize::from(index);
     let low = table.quarter_sine_q15(index);
     if fraction == 0 {
         return low;
     }
-    // fraction ≠ 0 implies r < 9000, so index ≤ 179 and index + 1 is in the table.
     let high = table.quarter_sine_q15(index.wrapping_add(1));
     // The table rises (sine is increasing on 0° … 90°); a non-conforming table gives 0 here.
     let rise = high.saturating_sub(low);
@@ -294,21 +314,38 @@ fn quarter_sine<T: SineTable + ?Sized>(table: &T, r_cdeg: u16) -> u16 {
     low.saturating_add(interpolated)
 }
 
+/// `(sin r, sin(90° − r))` for `0 ≤ r ≤ 9000` hundredths of a degree, in Q1.15 (magnitudes).
+///
+/// One index split serves both: with `r = 50·i + f`, `90° − r` is `50·(180 − i)` when
+/// `f = 0`, else `50·(179 − i) + (50 − f)`.
+fn quarter_pair<T: SineTable + ?Sized>(table: &T, r_cdeg: u16) -> (u16, u16) {
+    let index = div50_floor(r_cdeg);
+    // index ≤ 180, so 50 · index ≤ 9000 and 50 · index ≤ r: no wrap; fraction < 50.
+    let fraction = r_cdeg.wrapping_sub(index.wrapping_mul(TABLE_STEP_CDEG));
+    let last = (QUARTER_CDEG / TABLE_STEP_CDEG).saturating_sub(index); // 180 − i ≥ 0
+    let (mirror_index, mirror_fraction) = if fraction == 0 {
+        (last, 0)
+    } else {
+        // fraction ≠ 0 implies r < 9000, so i ≤ 179 and 180 − i ≥ 1.
+        (last.saturating_sub(1), TABLE_STEP_CDEG.wrapping_sub(fraction))
+    };
+    (interpolate(table, index, fraction), interpolate(table, mirror_index, mirror_fraction))
+}
+
 /// `(sin α, cos α)` as magnitudes and signs.
 pub(crate) fn sin_cos<T: SineTable + ?Sized>(table: &T, angle_cdeg: i16) -> (SignedQ15, SignedQ15) {
     let turn = normalise_turn(angle_cdeg);
     // Quadrant q and the angle r into it, 0 ≤ r < 9000, by comparisons (no division).
     let (quadrant, r) = if turn < QUARTER_CDEG {
         (0u8, turn)
-    } else if turn < 2 * QUARTER_CDEG {
+    } else if turn < HALF_TURN_CDEG {
         (1, turn.wrapping_sub(QUARTER_CDEG))
-    } else if turn < 3 * QUARTER_CDEG {
-        (2, turn.wrapping_sub(2 * QUARTER_CDEG))
+    } else if turn < THREE_QUARTERS_CDEG {
+        (2, turn.wrapping_sub(HALF_TURN_CDEG))
     } else {
-        (3, turn.wrapping_sub(3 * QUARTER_CDEG))
+        (3, turn.wrapping_sub(THREE_QUARTERS_CDEG))
     };
-    let rising = quarter_sine(table, r);
-    let falling = quarter_sine(table, QUARTER_CDEG.wrapping_sub(r));
+    let (rising, falling) = quarter_pair(table, r);
     // sin: +rising, +falling, −rising, −falling; cos: +falling, −rising, −falling, +rising.
     let (sin, cos) = match quadrant {
         0 => ((rising, false), (falling, false)),
@@ -336,6 +373,15 @@ mod tests {
         for (k, &entry) in QUARTER_SINE_Q15.iter().enumerate() {
             let exact = ((k as f64) * 0.5).to_radians().sin() * 32768.0;
             assert_eq!(f64::from(entry), exact.round(), "entry {k}");
+        }
+    }
+
+    #[test]
+    fn mul_u16_wide_should_multiply_exactly() {
+        for a in (0..=u16::MAX).step_by(251).chain([u16::MAX, 255, 256, 32_768]) {
+            for b in (0..=u16::MAX).step_by(257).chain([u16::MAX, 255, 256, 5243]) {
+                assert_eq!(mul_u16_wide(a, b), u32::from(a) * u32::from(b), "{a}·{b}");
+            }
         }
     }
 
