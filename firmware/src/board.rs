@@ -1,6 +1,6 @@
 //! The AVR board: the module's hardware traits on this MCU's peripherals.
 
-use emr_module::board::{Board, System};
+use emr_module::board::{Board, Sensors, System};
 
 use crate::twi::Twi;
 use crate::uart::Uart;
@@ -17,6 +17,8 @@ impl AvrBoard {
     /// off; `main` enables them.
     pub fn new() -> Self {
         clock::init();
+        chip::adc_init();
+        chip::power_init();
         Self { uart: Uart::new(), twi: Twi::new() }
     }
 }
@@ -24,6 +26,11 @@ impl AvrBoard {
 impl System for AvrBoard {
     fn now_ms(&mut self) -> u32 {
         clock::now_ms()
+    }
+
+    fn delay_us(&mut self, us: u16) {
+        // Four cycles per loop of `delay_cycles`; 16 cycles per microsecond.
+        avr_device::asm::delay_cycles(u32::from(us) * (chip::CPU_HZ / 1_000_000));
     }
 
     fn restart(&mut self) {
@@ -36,6 +43,16 @@ impl System for AvrBoard {
 
     fn feed_watchdog(&mut self) {
         avr_device::asm::wdr();
+    }
+}
+
+impl Sensors for AvrBoard {
+    fn read_adc(&mut self, input: u8) -> Option<u16> {
+        chip::adc_channel(input).map(chip::adc_read)
+    }
+
+    fn select_power(&mut self, line: Option<u8>) {
+        chip::power_select(line.unwrap_or(0));
     }
 }
 

@@ -222,3 +222,98 @@ pub fn watchdog_enable(prescaler: u8) {
         avr_device::asm::wdr();
     });
 }
+
+/// The ADC channel of sensor input `input` (1 … 8), if this MCU has one for it.
+///
+/// | input | ATmega328P | ATmega16/32 |
+/// |---|---|---|
+/// | 1–4 | ADC0–ADC3 (PC0–PC3) | ADC0–ADC3 (PA0–PA3) |
+/// | 5–6 | ADC6, ADC7 (TQFP/QFN packages) | ADC4, ADC5 |
+/// | 7–8 | — (PC4/PC5 are the TWI) | ADC6, ADC7 |
+pub const fn adc_channel(input: u8) -> Option<u8> {
+    #[cfg(feature = "atmega328p")]
+    let channel = match input {
+        1..=4 => Some(input - 1),
+        5 | 6 => Some(input + 1),
+        _ => None,
+    };
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    let channel = match input {
+        1..=8 => Some(input - 1),
+        _ => None,
+    };
+    channel
+}
+
+// ADMUX: REFS0 = AVcc reference (the 5 V the sensors run on), right-adjusted result.
+const ADMUX_AVCC: u8 = 1 << 6;
+// ADCSRA: ADEN, ADSC, prescaler 128 (125 kHz ADC clock at 16 MHz, inside the 50–200 kHz band
+// for full resolution); a conversion takes 13 ADC clocks = 104 µs.
+const ADEN: u8 = 1 << 7;
+const ADSC: u8 = 1 << 6;
+const ADPS_128: u8 = 0b111;
+
+/// Enables the ADC.
+pub fn adc_init() {
+    let dp = peripherals();
+    unsafe {
+        dp.ADC.admux.write(|w| w.bits(ADMUX_AVCC));
+        #[cfg(feature = "atmega328p")]
+        dp.ADC.adcsra.write(|w| w.bits(ADEN | ADPS_128));
+        #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+        dp.ADC.adcsra.write(|w| w.bits(ADEN | ADPS_128));
+    }
+}
+
+/// One 10-bit conversion of `channel` (blocks ≈ 110 µs; bounded).
+pub fn adc_read(channel: u8) -> u16 {
+    let dp = peripherals();
+    unsafe {
+        dp.ADC.admux.write(|w| w.bits(ADMUX_AVCC | (channel & 0x07)));
+        dp.ADC.adcsra.modify(|r, w| w.bits(r.bits() | ADSC));
+    }
+    // 13 ADC clocks of 128 CPU clocks; poll with a bound (≈ 4× the conversion).
+    let mut polls: u16 = 2000;
+    while dp.ADC.adcsra.read().bits() & ADSC != 0 && polls > 0 {
+        polls -= 1;
+    }
+    dp.ADC.adc.read().bits()
+}
+
+/// The 74HCT4514's address lines A0–A3: PB1–PB4 on the ATmega328P, PC2–PC5 on the ATmega16/32.
+/// Address 0 powers no sensor.
+pub fn power_init() {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        dp.PORTB.ddrb.modify(|r, w| w.bits(r.bits() | 0b0001_1110));
+        dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !0b0001_1110));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        // PC2–PC5 are the JTAG pins: switch JTAG off (JTD in MCUCSR, written twice within four
+        // cycles) so that they are plain I/O.
+        const JTD: u8 = 1 << 7;
+        avr_device::interrupt::free(|_| {
+            let flags = dp.CPU.mcucsr.read().bits();
+            dp.CPU.mcucsr.write(|w| w.bits(flags | JTD));
+            dp.CPU.mcucsr.write(|w| w.bits(flags | JTD));
+        });
+        dp.PORTC.ddrc.modify(|r, w| w.bits(r.bits() | 0b0011_1100));
+        dp.PORTC.portc.modify(|r, w| w.bits(r.bits() & !0b0011_1100));
+    }
+}
+
+/// Puts `address` (0 … 15) on the decoder.
+pub fn power_select(address: u8) {
+    let dp = peripherals();
+    let address = address & 0x0F;
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        dp.PORTB.portb.modify(|r, w| w.bits((r.bits() & !0b0001_1110) | address << 1));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        dp.PORTC.portc.modify(|r, w| w.bits((r.bits() & !0b0011_1100) | address << 2));
+    }
+}

@@ -35,6 +35,8 @@ enum Command {
     Eeprom(EepromArgs),
     /// Ask the module for its status: firmware version, MCU, state, reset cause, image slots.
     Status(StatusArgs),
+    /// Build a global map from a CARMEN log, correcting the odometry by scan matching.
+    Map(MapArgs),
 }
 
 /// How to reach the module: exactly one of `--port` and `--sim`.
@@ -153,6 +155,31 @@ struct EepromArgs {
     out: PathBuf,
 }
 
+#[derive(clap::Args)]
+struct MapArgs {
+    /// CARMEN log (plain or gzip) with FLASER scans and ODOM odometry.
+    #[arg(long)]
+    carmen: PathBuf,
+    /// The sensor's window MIN:MAX in metres; readings outside it are no-returns.
+    #[arg(long, default_value = "0.2:1.5")]
+    clip: emr_host::mapping::run::ClipWindow,
+    /// Cell size of the map, metres.
+    #[arg(long, default_value_t = 0.05)]
+    cell: f64,
+    /// Output folder for map.pgm, map.yaml, map.png and report.json.
+    #[arg(long, default_value = "map")]
+    out: PathBuf,
+    /// Insert the scans at the odometry poses, without matching.
+    #[arg(long)]
+    no_correct: bool,
+    /// Use only the first N scans.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Models => models(),
@@ -160,6 +187,7 @@ fn main() -> Result<()> {
         Command::Train(args) => train(&args),
         Command::Eeprom(args) => eeprom(&args),
         Command::Status(args) => status(&args),
+        Command::Map(args) => map(&args),
     }
 }
 
@@ -392,6 +420,39 @@ fn status(args: &StatusArgs) -> Result<()> {
             let name = emr_proto::ErrorCode::from_byte(status.last_error).map_or("?", |c| c.name());
             println!("last error sent: {} ({name})", status.last_error);
         }
+    }
+    Ok(())
+}
+
+fn map(args: &MapArgs) -> Result<()> {
+    use emr_host::mapping::{MapperParams, carmen, run};
+    let mut scans = carmen::read_file(&args.carmen)
+        .with_context(|| format!("reading {}", args.carmen.display()))?;
+    scans.truncate(args.limit.unwrap_or(usize::MAX));
+    let mut params = MapperParams { correct: !args.no_correct, ..MapperParams::default() };
+    params.grid.cell_m = args.cell;
+    let outcome = run::map_carmen(&scans, args.clip, params, &args.carmen.display().to_string())?;
+    outcome.write_outputs(&args.out)?;
+    let report = &outcome.report;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+        return Ok(());
+    }
+    println!(
+        "{} scans ({} matched) in {:.2} s, map in {}",
+        report.scans,
+        report.matched_scans,
+        report.runtime_s,
+        args.out.display()
+    );
+    if let (Some(odometry), Some(corrected)) = (&report.odometry_errors, &report.corrected_errors) {
+        println!(
+            "mean position error: odometry {:.3} m, corrected {:.3} m; heading {:.2}° / {:.2}°",
+            odometry.mean_pos_error_m,
+            corrected.mean_pos_error_m,
+            odometry.mean_heading_error_deg,
+            corrected.mean_heading_error_deg
+        );
     }
     Ok(())
 }

@@ -71,7 +71,7 @@ impl Report {
             max_abs_cm: evaluation.max_abs_cm,
             rms_cm: evaluation.rms_cm,
             weights_bytes: outcome.network.weights.len(),
-            image_bytes: outcome.network.header.buffer_len(),
+            image_bytes: outcome.network.header.buffer_len(&outcome.network.weights),
             train_seconds: outcome.train_seconds,
             seed,
             per_code: evaluation.per_code.clone(),

@@ -16,7 +16,7 @@ fn status_sim_should_print_the_firmware_version_and_state() {
     assert_eq!(json["firmware_version"], "0.1.0");
     assert_eq!(json["mcu"], "atmega328p");
     assert_eq!(json["state"], "ready");
-    assert_eq!(json["protocol_version"], 1);
+    assert_eq!(json["protocol_version"], emr_proto::PROTOCOL_VERSION);
     assert_eq!(json["reset_cause"], serde_json::json!(["power-on"]));
 
     let output = emr(&["status", "--sim", "--mcu", "atmega16"]);

@@ -55,6 +55,23 @@ impl Sim {
         (sim, ready)
     }
 
+    /// Loads the firmware with `eeprom` (32 KiB) as the 24C256's contents instead of an erased
+    /// chip; returns the ready event.
+    ///
+    /// # Panics
+    /// As [`Sim::boot`].
+    #[must_use]
+    pub fn boot_with_eeprom(mcu: Mcu, eeprom: Vec<u8>) -> (Self, Vec<u8>) {
+        let elf = firmware_elf(mcu);
+        let avr = Avr::load(mcu, &elf).unwrap_or_else(|e| {
+            panic!("{e}: build the firmware with `cargo xtask firmware --mcu {}` first", mcu.name())
+        });
+        let mut sim = Self { avr, decoder: Decoder::new(), frames: Default::default(), seq: 0 };
+        sim.avr.attach_twi(Box::new(Eeprom24c256::with_contents(0x50, eeprom)));
+        let ready = sim.next_frame(2000).expect("the firmware announces readiness");
+        (sim, ready)
+    }
+
     /// Sends a raw frame (COBS and delimiters added here), whatever its bytes.
     pub fn send_raw(&mut self, raw: &[u8]) {
         let mut wire = Vec::new();
@@ -101,14 +118,22 @@ impl Sim {
     /// Sends `request` and returns the raw response frame with its sequence number.
     ///
     /// # Panics
-    /// When no response with that number arrives within 500 ms.
+    /// When no response with that number arrives within 5 s of simulated time (a sweep of all
+    /// 32 inputs waits for each sensor's warm-up).
     pub fn request(&mut self, request: Request<'_>) -> Vec<u8> {
         let seq = self.send(request);
         loop {
-            let frame = self.next_frame(500).expect("a response within 500 ms");
+            let frame = self.next_frame(5000).expect("a response within 5 s");
             if ResponseFrame::parse(&frame).is_ok_and(|r| r.seq == seq) {
                 return frame;
             }
         }
     }
+}
+
+/// The millivolts that simavr's 10-bit ADC (AVcc = 5 V reference) converts to `code`: it
+/// computes `floor(mV · 1023 / 5000)`.
+#[must_use]
+pub fn millivolts_for_code(code: u16) -> u32 {
+    (u32::from(code) * 5000).div_ceil(1023)
 }

@@ -37,6 +37,9 @@ proptest! {
     fn firmware_and_host_must_answer_alike(requests in proptest::collection::vec(request(), 1..12)) {
         let (mut sim, ready) = Sim::boot(Mcu::Atmega328p);
         let mut board = TestBoard::new();
+        // The reference board wired like the simulated ATmega328P: inputs 1–6 on ADC channels
+        // at 0 V, no channel for 7 and 8, no PCF8591 on the bus.
+        board.adc = [Some(0), Some(0), Some(0), Some(0), Some(0), Some(0), None, None];
         let mut module = Module::new(firmware_identity(&ready));
         module.start(&mut board, ResetCause::POWER_ON);
         let host_ready = board.take_frames().remove(0);
@@ -52,7 +55,7 @@ proptest! {
                 let mut raw = [0u8; MAX_FRAME_LEN];
                 let len = RequestFrame { seq, request }.emit(&mut raw).unwrap();
                 sim.send_raw(&raw[..len]);
-                sim.next_frame(500).unwrap()
+                sim.next_frame(5000).unwrap()
             });
             board.send_request(RequestFrame { seq, request });
             module.poll(&mut board);

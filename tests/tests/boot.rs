@@ -68,9 +68,12 @@ fn status_request_should_get_these_exact_bytes() {
     assert_eq!(request, [0x01, 0x73, 0xCA, 0x60]);
     sim.send_raw(&request);
     let frame = sim.next_frame(100).unwrap();
-    // seq 1, op 's' | 0x80, status 0, protocol version 1, firmware 0.1.0, MCU 1 (ATmega328P),
+    // seq 1, op `s` | 0x80, status 0, the protocol version, firmware 0.1.0, MCU 1 (ATmega328P),
     // state 1 (ready), reset cause 1 (power-on), flags 1 (EEPROM present).
-    assert_eq!(&frame[..11], &[0x01, 0xF3, 0x00, 0x01, 0x00, 0x01, 0x00, 0x01, 0x01, 0x01, 0x01]);
+    assert_eq!(
+        &frame[..11],
+        &[0x01, 0xF3, 0x00, PROTOCOL_VERSION, 0x00, 0x01, 0x00, 0x01, 0x01, 0x01, 0x01]
+    );
     assert_eq!(frame.len(), 3 + 29 + 2);
     assert_eq!(
         crc16(&frame[..frame.len() - 2]).to_le_bytes(),
@@ -156,8 +159,14 @@ fn bad_sensor_numbers_should_be_bad_arguments() {
 #[test]
 fn valid_requests_not_built_yet_should_say_so() {
     let (mut sim, _) = Sim::boot(Mcu::Atmega328p);
-    let frame = sim.request(Request::Adc(SensorId::new(32).unwrap()));
+    let frame = sim.request(Request::Scan);
     assert_eq!(outcome(&frame).2, Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));
+    // Input 32 is on a PCF8591 that is not on the bus: a converter fault, typed.
+    let frame = sim.request(Request::Adc(SensorId::new(32).unwrap()));
+    assert_eq!(
+        outcome(&frame).2,
+        Err(ErrorReply::new(ErrorCode::HardwareFault, emr_proto::FaultSource::Converter as u8))
+    );
 }
 
 #[test]

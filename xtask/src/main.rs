@@ -231,6 +231,17 @@ fn firmware_paths(t: &Target) -> (PathBuf, PathBuf, PathBuf) {
     (built, elf, hex)
 }
 
+/// Link avr-libc's `memcpy`/`memset` and libgcc's multiply and divide helpers ahead of Rust's
+/// `compiler_builtins`: they are smaller and two to three times faster on the AVR (a 32-bit
+/// divide ≈ 610 instead of ≈ 1,250 cycles). `-u` marks them undefined before the objects so that
+/// the libraries, searched first, provide them.
+const LINK_FLAGS: &str = "-Z pre-link-args=-Wl,-u,memcpy,-u,memset,-u,memcmp,-u,__mulsi3,-u,__udivmodsi4,-u,__divmodsi4,-u,__udivmodhi4,-u,__divmodhi4 -Z pre-link-args=-lc -Z pre-link-args=-lgcc";
+
+/// The RUSTFLAGS of an AVR build for `mcu`.
+fn avr_rustflags(mcu: &str) -> String {
+    format!("-C target-cpu={mcu} {LINK_FLAGS}")
+}
+
 fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
     let dir = root().join("firmware");
     let (built, elf, hex) = firmware_paths(t);
@@ -240,7 +251,7 @@ fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
             .cargo(&dir)
             .args(["build", "--release", "--no-default-features", "--features", t.feature])
             .args(["--target-dir", &format!("target/{}", t.mcu)])
-            .env("RUSTFLAGS", format!("-C target-cpu={}", t.mcu)),
+            .env("RUSTFLAGS", avr_rustflags(t.mcu)),
     )?;
     std::fs::copy(&built, &elf)
         .with_context(|| format!("copy {} to {}", built.display(), elf.display()))?;
@@ -372,7 +383,10 @@ fn test_all() -> Result<()> {
             .env("RUSTFLAGS", "-D warnings"),
     )?;
     step("docs");
-    status(cargo_host(&["doc", "--workspace", "--no-deps", "--all-features"]).env("RUSTDOCFLAGS", "-D warnings"))?;
+    status(
+        cargo_host(&["doc", "--workspace", "--no-deps", "--all-features"])
+            .env("RUSTDOCFLAGS", "-D warnings"),
+    )?;
     let toolchain = Toolchain::detect()?;
     step("avr-check");
     avr_check(&toolchain)?;

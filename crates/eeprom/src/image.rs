@@ -7,8 +7,8 @@
 use core::fmt;
 
 use emr_mlp::{
-    Activation, InputEncoding, Layer, Network, Output, OutputEncoding, SliceWeights, TopologyError,
-    WeightWidth,
+    Activation, InputEncoding, Layer, Network, Output, OutputEncoding, PiecewiseLinear,
+    SliceWeights, TopologyError, WeightWidth,
 };
 use emr_proto::crc::crc16;
 
@@ -18,7 +18,7 @@ use crate::{read_u16, write_u16};
 pub const MAGIC: [u8; 4] = *b"EMRN";
 
 /// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u8 = 1;
+pub const FORMAT_VERSION: u8 = 2;
 
 /// Bytes before the first layer descriptor.
 pub const HEADER_BYTES: usize = 18;
@@ -28,6 +28,25 @@ pub const LAYER_BYTES: usize = 7;
 
 /// Bytes of the trailing CRC.
 pub const CRC_BYTES: usize = 2;
+
+/// Bytes of one compiled piece: start, slope, intercept, `i32` each (§4.5).
+pub const PIECE_BYTES: usize = 12;
+
+/// The most compiled pieces an image carries.
+pub const MAX_PIECES: usize = 32;
+
+/// Where the parts of a checked image lie ([eeprom §4](../../../docs/eeprom.md#4-network-image)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageLayout {
+    /// The whole image's length, CRC included.
+    pub len: usize,
+    /// Offset of the weights.
+    pub weights_start: usize,
+    /// Offset of the compiled pieces (= the end of the weights).
+    pub pieces_start: usize,
+    /// Number of compiled pieces (0 when the image carries none).
+    pub pieces: u8,
+}
 
 /// Byte positions of the header ([eeprom §4.1](../../../docs/eeprom.md#41-header)).
 pub mod field {
@@ -54,8 +73,8 @@ pub mod field {
     pub const OUTPUT_UNIT_MM: usize = 15;
     /// The number of layers.
     pub const LAYER_COUNT: usize = 16;
-    /// Reserved, 0.
-    pub const RESERVED: usize = 17;
+    /// Number of compiled pieces after the weights (§4.5), 0 for none.
+    pub const PIECES: usize = 17;
 }
 
 /// Byte positions inside one layer descriptor ([eeprom §4.2](../../../docs/eeprom.md#42-layer-descriptors)).
@@ -115,6 +134,8 @@ pub enum ImageError {
     BadNetKind,
     /// A reserved byte or flag bit is not 0.
     Reserved,
+    /// A valid image this reader cannot use (no compiled pieces, or another shape).
+    Unsupported,
     /// The topology is invalid.
     Topology(TopologyError),
 }
@@ -129,6 +150,9 @@ impl fmt::Display for ImageError {
             Self::BadChecksum => f.write_str("network image CRC mismatch"),
             Self::BadNetKind => f.write_str("unknown or inconsistent net kind"),
             Self::Reserved => f.write_str("a reserved field of the network image is not 0"),
+            Self::Unsupported => {
+                f.write_str("network image without compiled pieces this reader can use")
+            }
             Self::Topology(error) => write!(f, "bad topology: {error}"),
         }
     }
@@ -182,14 +206,30 @@ pub struct ImageHeader {
 }
 
 impl ImageHeader {
-    /// The bytes of the whole image (header, descriptors, weights, CRC).
+    /// The bytes of the whole image [`ImageHeader::emit`] writes with these weights (header,
+    /// descriptors, weights, compiled pieces, CRC).
     #[must_use]
-    pub fn buffer_len(&self) -> usize {
+    pub fn buffer_len(&self, weights: &[u8]) -> usize {
+        self.buffer_len_with(self.compiled(weights).as_ref().map_or(0, PiecewiseLinear::pieces))
+    }
+
+    fn buffer_len_with(&self, pieces: u8) -> usize {
         let layers = self.network.layers().len();
         HEADER_BYTES
             .saturating_add(layers.saturating_mul(LAYER_BYTES))
             .saturating_add(usize::from(self.network.weight_bytes()))
+            .saturating_add(usize::from(pieces).saturating_mul(PIECE_BYTES))
             .saturating_add(CRC_BYTES)
+    }
+
+    /// The compiled pieces [`ImageHeader::emit`] appends: those of a scalar network that
+    /// [`PiecewiseLinear::try_compile`] accepts (§4.5).
+    #[must_use]
+    pub fn compiled(&self, weights: &[u8]) -> Option<PiecewiseLinear<MAX_PIECES>> {
+        if self.net_kind != NetKind::Scalar {
+            return None;
+        }
+        PiecewiseLinear::try_compile(&self.network, &SliceWeights::new(weights))
     }
 
     /// Writes the image ([eeprom §4](../../../docs/eeprom.md#4-network-image)) into `out` and
@@ -202,7 +242,9 @@ impl ImageHeader {
         if weights.len() != usize::from(self.network.weight_bytes()) {
             return Err(EmitError::WeightsLength);
         }
-        let len = self.buffer_len();
+        let compiled = self.compiled(weights);
+        let pieces = compiled.as_ref().map_or(0, PiecewiseLinear::pieces);
+        let len = self.buffer_len_with(pieces);
         if len > usize::from(crate::layout::IMAGE_MAX_BYTES) {
             return Err(EmitError::TooLarge);
         }
@@ -232,7 +274,7 @@ impl ImageHeader {
         out[field::INPUT_PARAMETER] = input_parameter;
         out[field::OUTPUT_UNIT_MM] = unit_mm;
         out[field::LAYER_COUNT] = u8::try_from(network.layers().len()).unwrap_or(0);
-        out[field::RESERVED] = 0;
+        out[field::PIECES] = pieces;
         let mut at = HEADER_BYTES;
         for layer in network.layers() {
             let descriptor = &mut out[at..at.saturating_add(LAYER_BYTES)];
@@ -247,10 +289,150 @@ impl ImageHeader {
         }
         let weights_end = at.saturating_add(weights.len());
         out[at..weights_end].copy_from_slice(weights);
-        let crc = crc16(&out[..weights_end]);
-        write_u16(&mut out[weights_end..len], crc);
+        let mut end = weights_end;
+        if let Some(compiled) = &compiled {
+            for k in 0..usize::from(pieces) {
+                let (start, slope, intercept) = compiled.piece(k).unwrap_or((0, 0, 0));
+                for value in [start, slope, intercept] {
+                    out[end..end.saturating_add(4)].copy_from_slice(&value.to_le_bytes());
+                    end = end.saturating_add(4);
+                }
+            }
+        }
+        let crc = crc16(&out[..end]);
+        write_u16(&mut out[end..len], crc);
         Ok(len)
     }
+}
+
+/// Decodes one layer descriptor (§4.2); the topology is checked by the caller.
+fn decode_layer(d: &[u8]) -> Result<Layer, ImageError> {
+    let byte = |at: usize| d.get(at).copied().unwrap_or(0);
+    let activation = Activation::try_from_code(
+        byte(layer_field::ACTIVATION),
+        byte(layer_field::ACTIVATION_PARAMETER),
+    )?;
+    let width = match byte(layer_field::FLAGS) {
+        0 => WeightWidth::I8,
+        1 => WeightWidth::I16,
+        _ => return Err(ImageError::Reserved),
+    };
+    Ok(Layer::new(
+        byte(layer_field::INPUTS),
+        byte(layer_field::OUTPUTS),
+        activation,
+        width,
+        byte(layer_field::BIAS_SHIFT),
+        byte(layer_field::OUTPUT_SHIFT),
+    ))
+}
+
+/// The bytes [`CompiledImage::parse`] needs: the header and two layer descriptors.
+pub const COMPILED_PREFIX_BYTES: usize = HEADER_BYTES + 2 * LAYER_BYTES;
+
+/// What a module needs to convert with an image's compiled pieces (§4.5), parsed from the
+/// image's first [`COMPILED_PREFIX_BYTES`] without building the network: the small-flash path
+/// of the firmware. [`ImageHeader::parse_prefix`] is the full check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CompiledImage {
+    /// Sensor model id (§4.4).
+    pub sensor_model: u8,
+    /// ADC kind (§4.4).
+    pub adc_kind: u8,
+    /// Where the parts lie.
+    pub layout: ImageLayout,
+    /// The code window.
+    pub code_min: u16,
+    /// The code window's end.
+    pub code_max: u16,
+    /// Left shift of the code.
+    pub input_shift: u8,
+    /// Millimetres per output unit.
+    pub unit_mm: u8,
+    /// The output layer (its activation and shifts finish each conversion).
+    pub output: Layer,
+}
+
+impl CompiledImage {
+    /// Parses and checks the prefix of a compiled scalar image: magic, version, a scalar net
+    /// of two layers — one input, a ReLU hidden layer without output shift, one output —
+    /// with 1 … [`MAX_PIECES`] pieces, and a length that matches.
+    ///
+    /// # Errors
+    /// [`ImageError`]; [`ImageError::Unsupported`] for a valid image without pieces or of
+    /// another shape.
+    pub fn parse(prefix: &[u8]) -> Result<Self, ImageError> {
+        let head = prefix.get(..COMPILED_PREFIX_BYTES).ok_or(ImageError::Truncated)?;
+        if head[field::MAGIC] != MAGIC {
+            return Err(ImageError::BadMagic);
+        }
+        if head[field::VERSION] != FORMAT_VERSION {
+            return Err(ImageError::UnsupportedVersion(head[field::VERSION]));
+        }
+        let pieces = head[field::PIECES];
+        if head[field::NET_KIND] != NetKind::Scalar as u8
+            || head[field::LAYER_COUNT] != 2
+            || pieces == 0
+            || usize::from(pieces) > MAX_PIECES
+        {
+            return Err(ImageError::Unsupported);
+        }
+        let hidden = decode_layer(&head[HEADER_BYTES..])?;
+        let output = decode_layer(&head[HEADER_BYTES + LAYER_BYTES..])?;
+        if hidden.inputs() != 1
+            || hidden.outputs() == 0
+            || usize::from(hidden.outputs()) > emr_mlp::MAX_WIDTH
+            || hidden.activation() != Activation::Relu
+            || hidden.output_shift() != 0
+            || output.inputs() != hidden.outputs()
+            || output.outputs() != 1
+            || output.activation() == Activation::Step
+        {
+            return Err(ImageError::Unsupported);
+        }
+        let weights =
+            hidden.weight_bytes().zip(output.weight_bytes()).ok_or(ImageError::LengthMismatch)?;
+        let weights_start = COMPILED_PREFIX_BYTES;
+        let pieces_start = weights_start + usize::from(weights.0) + usize::from(weights.1);
+        let len = usize::from(read_u16(&head[field::LENGTH]));
+        if pieces_start + usize::from(pieces) * PIECE_BYTES + CRC_BYTES != len {
+            return Err(ImageError::LengthMismatch);
+        }
+        Ok(Self {
+            sensor_model: head[field::SENSOR_MODEL],
+            adc_kind: head[field::ADC_KIND],
+            layout: ImageLayout { len, weights_start, pieces_start, pieces },
+            code_min: read_u16(&head[field::CODE_MIN]),
+            code_max: read_u16(&head[field::CODE_MAX]),
+            input_shift: head[field::INPUT_PARAMETER],
+            unit_mm: head[field::OUTPUT_UNIT_MM],
+            output,
+        })
+    }
+}
+
+fn decode_piece(bytes: &[u8]) -> (i32, i32, i32) {
+    let word = |at: usize| {
+        let mut four = [0_u8; 4];
+        if let Some(src) = bytes.get(at..at.saturating_add(4)) {
+            four.copy_from_slice(src);
+        }
+        i32::from_le_bytes(four)
+    };
+    (word(0), word(4), word(8))
+}
+
+/// Decodes the compiled pieces of an image from their bytes (§4.5), for a reader that streams
+/// them in from the EEPROM.
+#[must_use]
+pub fn decode_pieces<const N: usize>(
+    network: &Network,
+    bytes: &[u8],
+) -> Option<PiecewiseLinear<N>> {
+    if bytes.len() % PIECE_BYTES != 0 {
+        return None;
+    }
+    PiecewiseLinear::from_pieces(network, bytes.chunks_exact(PIECE_BYTES).map(decode_piece))
 }
 
 /// A checked view of a network image in a byte buffer (which may be longer than the image).
@@ -258,8 +440,7 @@ impl ImageHeader {
 pub struct NetworkImage<T: AsRef<[u8]>> {
     buffer: T,
     header: ImageHeader,
-    weights_start: usize,
-    len: usize,
+    layout: ImageLayout,
 }
 
 impl<T: AsRef<[u8]>> NetworkImage<T> {
@@ -291,7 +472,118 @@ impl<T: AsRef<[u8]>> NetworkImage<T> {
         if crc16(&image[..crc_at]) != read_u16(&image[crc_at..]) {
             return Err(ImageError::BadChecksum);
         }
-        if head[field::RESERVED] != 0 {
+        let (header, layout) = ImageHeader::parse_prefix(image)?;
+        Ok(Self { buffer, header, layout })
+    }
+
+    /// The header fields and the checked network.
+    #[must_use]
+    pub const fn header(&self) -> &ImageHeader {
+        &self.header
+    }
+
+    /// The network.
+    #[must_use]
+    pub const fn network(&self) -> &Network {
+        &self.header.network
+    }
+
+    /// The image's length in bytes (CRC included).
+    #[must_use]
+    pub const fn len(&self) -> usize {
+        self.layout.len
+    }
+
+    /// Where its parts lie.
+    #[must_use]
+    pub const fn layout(&self) -> &ImageLayout {
+        &self.layout
+    }
+
+    /// The compiled pieces the image carries (§4.5), rebuilt for conversion, if it carries them
+    /// and they fit `N`.
+    #[must_use]
+    pub fn compiled<const N: usize>(&self) -> Option<PiecewiseLinear<N>> {
+        let bytes = self.buffer.as_ref();
+        let start = self.layout.pieces_start;
+        let end = start.saturating_add(usize::from(self.layout.pieces).saturating_mul(PIECE_BYTES));
+        let pieces = bytes.get(start..end)?;
+        PiecewiseLinear::from_pieces(
+            &self.header.network,
+            pieces.chunks_exact(PIECE_BYTES).map(decode_piece),
+        )
+    }
+
+    /// Always false: a checked image has at least a header and a CRC.
+    #[must_use]
+    pub const fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The image's bytes (the buffer may go on past them).
+    #[must_use]
+    pub fn as_bytes(&self) -> &[u8] {
+        self.buffer.as_ref().get(..self.layout.len).unwrap_or(&[])
+    }
+
+    /// The weight bytes ([eeprom §4.3](../../../docs/eeprom.md#43-weights)).
+    #[must_use]
+    pub fn weight_bytes(&self) -> &[u8] {
+        self.buffer.as_ref().get(self.layout.weights_start..self.layout.pieces_start).unwrap_or(&[])
+    }
+
+    /// The weights as a [`emr_mlp::WeightSource`].
+    #[must_use]
+    pub fn weights(&self) -> SliceWeights<'_> {
+        SliceWeights::new(self.weight_bytes())
+    }
+
+    /// Converts one code with this image's network and weights.
+    #[must_use]
+    pub fn forward(&self, code: u16) -> Output {
+        self.header.network.forward(&self.weights(), code)
+    }
+
+    /// The stored CRC (which [`NetworkImage::new_checked`] verified).
+    #[must_use]
+    pub fn crc(&self) -> u16 {
+        let bytes = self.as_bytes();
+        read_u16(bytes.get(self.layout.len.saturating_sub(CRC_BYTES)..).unwrap_or(&[]))
+    }
+}
+
+impl ImageHeader {
+    /// Parses the header and the layer descriptors from the first bytes of an image — at most
+    /// [`HEADER_BYTES`] + 4 · [`LAYER_BYTES`] are needed — and checks everything but the CRC:
+    /// magic, version, length against the topology, reserved bytes, net kind, descriptors and
+    /// topology ([eeprom §4.1](../../../docs/eeprom.md#41-header)). Returns the header and
+    /// where the image's parts lie.
+    ///
+    /// This lets a small-RAM reader check an image in pieces: parse the prefix here, then
+    /// stream the rest through the CRC.
+    ///
+    /// # Errors
+    /// [`ImageError`], never [`ImageError::BadChecksum`].
+    pub fn parse_prefix(prefix: &[u8]) -> Result<(Self, ImageLayout), ImageError> {
+        let head = prefix.get(..HEADER_BYTES).ok_or(ImageError::Truncated)?;
+        if head[field::MAGIC] != MAGIC {
+            return Err(ImageError::BadMagic);
+        }
+        if head[field::VERSION] != FORMAT_VERSION {
+            return Err(ImageError::UnsupportedVersion(head[field::VERSION]));
+        }
+        let len = usize::from(read_u16(&head[field::LENGTH]));
+        let layer_count = usize::from(head[field::LAYER_COUNT]);
+        let weights_start = layer_count
+            .checked_mul(LAYER_BYTES)
+            .and_then(|d| d.checked_add(HEADER_BYTES))
+            .ok_or(ImageError::LengthMismatch)?;
+        if len < weights_start.saturating_add(CRC_BYTES) {
+            return Err(ImageError::LengthMismatch);
+        }
+        let image = prefix.get(..weights_start).ok_or(ImageError::Truncated)?;
+        let pieces = head[field::PIECES];
+        if usize::from(pieces) > MAX_PIECES {
             return Err(ImageError::Reserved);
         }
         let net_kind = NetKind::from_code(head[field::NET_KIND]).ok_or(ImageError::BadNetKind)?;
@@ -313,32 +605,17 @@ impl<T: AsRef<[u8]>> NetworkImage<T> {
         for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
             let at = index.saturating_mul(LAYER_BYTES).saturating_add(HEADER_BYTES);
             let d = &image[at..at.saturating_add(LAYER_BYTES)];
-            let activation = Activation::try_from_code(
-                d[layer_field::ACTIVATION],
-                d[layer_field::ACTIVATION_PARAMETER],
-            )?;
-            let width = match d[layer_field::FLAGS] {
-                0 => WeightWidth::I8,
-                1 => WeightWidth::I16,
-                _ => return Err(ImageError::Reserved),
-            };
-            *slot = Layer::new(
-                d[layer_field::INPUTS],
-                d[layer_field::OUTPUTS],
-                activation,
-                width,
-                d[layer_field::BIAS_SHIFT],
-                d[layer_field::OUTPUT_SHIFT],
-            );
+            *slot = decode_layer(d)?;
         }
         let window = read_u16(&head[field::CODE_MIN])..=read_u16(&head[field::CODE_MAX]);
         let network = Network::try_new(input, output, window, &layers[..layer_count])?;
-        if weights_start
-            .saturating_add(usize::from(network.weight_bytes()))
-            .saturating_add(CRC_BYTES)
-            != len
-        {
+        let pieces_start = weights_start.saturating_add(usize::from(network.weight_bytes()));
+        let pieces_bytes = usize::from(pieces).saturating_mul(PIECE_BYTES);
+        if pieces_start.saturating_add(pieces_bytes).saturating_add(CRC_BYTES) != len {
             return Err(ImageError::LengthMismatch);
+        }
+        if pieces > 0 && net_kind != NetKind::Scalar {
+            return Err(ImageError::Reserved);
         }
         let header = ImageHeader {
             sensor_model: head[field::SENSOR_MODEL],
@@ -346,63 +623,7 @@ impl<T: AsRef<[u8]>> NetworkImage<T> {
             net_kind,
             network,
         };
-        Ok(Self { buffer, header, weights_start, len })
-    }
-
-    /// The header fields and the checked network.
-    #[must_use]
-    pub const fn header(&self) -> &ImageHeader {
-        &self.header
-    }
-
-    /// The network.
-    #[must_use]
-    pub const fn network(&self) -> &Network {
-        &self.header.network
-    }
-
-    /// The image's length in bytes (CRC included).
-    #[must_use]
-    pub const fn len(&self) -> usize {
-        self.len
-    }
-
-    /// Always false: a checked image has at least a header and a CRC.
-    #[must_use]
-    pub const fn is_empty(&self) -> bool {
-        false
-    }
-
-    /// The image's bytes (the buffer may go on past them).
-    #[must_use]
-    pub fn as_bytes(&self) -> &[u8] {
-        self.buffer.as_ref().get(..self.len).unwrap_or(&[])
-    }
-
-    /// The weight bytes ([eeprom §4.3](../../../docs/eeprom.md#43-weights)).
-    #[must_use]
-    pub fn weight_bytes(&self) -> &[u8] {
-        let end = self.len.saturating_sub(CRC_BYTES);
-        self.buffer.as_ref().get(self.weights_start..end).unwrap_or(&[])
-    }
-
-    /// The weights as a [`emr_mlp::WeightSource`].
-    #[must_use]
-    pub fn weights(&self) -> SliceWeights<'_> {
-        SliceWeights::new(self.weight_bytes())
-    }
-
-    /// Converts one code with this image's network and weights.
-    #[must_use]
-    pub fn forward(&self, code: u16) -> Output {
-        self.header.network.forward(&self.weights(), code)
-    }
-
-    /// The stored CRC (which [`NetworkImage::new_checked`] verified).
-    #[must_use]
-    pub fn crc(&self) -> u16 {
-        let bytes = self.as_bytes();
-        read_u16(bytes.get(self.len.saturating_sub(CRC_BYTES)..).unwrap_or(&[]))
+        Ok((header, ImageLayout { len, weights_start, pieces_start, pieces }))
     }
 }
 
@@ -434,16 +655,54 @@ mod tests {
 
     /// The image of [`scalar_header`] with [`WEIGHTS`], without its CRC.
     const IMAGE: [u8; 42] = [
-        b'E', b'M', b'R', b'N', 1, 4, 0, 1, 44, 0, 90, 0, 0x05, 0x02, 5, 1, 2, 0, //
-        1, 2, 1, 0, 0, 4, 3, //
-        2, 1, 0, 0, 0, 0, 2, //
-        0x01, 0x00, 0x02, 0xFF, 0xFF, 0xFE, 0x10, 0x00, 0x03, 0x04,
+        b'E',
+        b'M',
+        b'R',
+        b'N',
+        FORMAT_VERSION,
+        4,
+        0,
+        1,
+        44,
+        0,
+        90,
+        0,
+        0x05,
+        0x02,
+        5,
+        1,
+        2,
+        0, //
+        1,
+        2,
+        1,
+        0,
+        0,
+        4,
+        3, //
+        2,
+        1,
+        0,
+        0,
+        0,
+        0,
+        2, //
+        0x01,
+        0x00,
+        0x02,
+        0xFF,
+        0xFF,
+        0xFE,
+        0x10,
+        0x00,
+        0x03,
+        0x04,
     ];
 
     #[test]
     fn image_should_construct() {
         let header = scalar_header();
-        assert_eq!(header.buffer_len(), 44);
+        assert_eq!(header.buffer_len(&WEIGHTS), 44);
         let mut out = [0_u8; 64];
         assert_eq!(header.emit(&WEIGHTS, &mut out), Ok(44));
         assert_eq!(&out[..42], &IMAGE);
@@ -460,6 +719,40 @@ mod tests {
         assert_eq!(image.weight_bytes(), &WEIGHTS);
         assert_eq!(image.len(), 44);
         assert_eq!(image.forward(10), Output::OutOfRange);
+    }
+
+    #[test]
+    fn compilable_image_should_carry_its_pieces() {
+        let layers = [
+            Layer::new(1, 2, Activation::Relu, WeightWidth::I8, 0, 0),
+            Layer::new(2, 1, Activation::Identity, WeightWidth::I8, 0, 0),
+        ];
+        let network = Network::try_new(
+            InputEncoding::Scalar { shift: 0 },
+            OutputEncoding::Scalar { unit_mm: 1 },
+            0..=1023,
+            &layers,
+        )
+        .unwrap();
+        let header =
+            ImageHeader { sensor_model: 3, adc_kind: 0, net_kind: NetKind::Scalar, network };
+        let weights = [156_u8, 255, 1, 212, 254, 2, 0, 0, 1, 2];
+        let compiled = header.compiled(&weights).unwrap();
+        let mut out = [0_u8; 128];
+        let len = header.emit(&weights, &mut out).unwrap();
+        assert_eq!(len, header.buffer_len(&weights));
+        assert_eq!(out[field::PIECES], compiled.pieces());
+        let image = NetworkImage::new_checked(&out[..len]).unwrap();
+        assert_eq!(image.layout().pieces, compiled.pieces());
+        let rebuilt = image.compiled::<MAX_PIECES>().unwrap();
+        assert_eq!(rebuilt, compiled);
+        for code in 0..=1023 {
+            assert_eq!(rebuilt.forward(code), image.forward(code));
+        }
+        // The prefix alone (header and descriptors) yields the same layout.
+        let (_, layout) =
+            ImageHeader::parse_prefix(&out[..HEADER_BYTES + 2 * LAYER_BYTES]).unwrap();
+        assert_eq!(&layout, image.layout());
     }
 
     #[test]

@@ -379,7 +379,7 @@ pub fn upload_image<E: EepromWrite>(
     let address = layout::image_address(bank, copy).ok_or(UploadError::BadBank)?;
     write(eeprom, address, bytes).map_err(UploadError::Io)?;
     verify(eeprom, address, bytes)?;
-    commit(eeprom, &directory.with_commit(bank, copy), page)
+    commit_directory(eeprom, &directory.with_commit(bank, copy), page)
 }
 
 /// Assigns the banks of the 32 sensor inputs (index n − 1 for input n, `0xFF` for none) and
@@ -397,11 +397,17 @@ pub fn assign_slots<E: EepromWrite>(
     let current = read_directory(eeprom).map_err(UploadError::Io)?;
     let (directory, page) = current.unwrap_or((Directory::EMPTY, 1));
     let next = Directory { slots, generation: directory.generation.wrapping_add(1), ..directory };
-    commit(eeprom, &next, page)
+    commit_directory(eeprom, &next, page)
 }
 
 /// Writes `next` into the directory page other than `current_page`, and verifies it.
-fn commit<E: EepromWrite>(
+/// Writes `next` into the directory page that is not `current_page` and reads it back: the last
+/// step of the commit protocol ([eeprom §3.2](../../../docs/eeprom.md#32-commit-protocol)). A
+/// power loss during the write leaves the directory in `current_page` current.
+///
+/// # Errors
+/// [`UploadError::VerifyFailed`] when the read-back differs, or the driver's error.
+pub fn commit_directory<E: EepromWrite>(
     eeprom: &mut E,
     next: &Directory,
     current_page: usize,

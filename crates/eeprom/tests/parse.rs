@@ -29,7 +29,7 @@ fn scalar_image(hidden: u8, weights_seed: u8) -> (ImageHeader, Vec<u8>) {
 
 fn emitted(hidden: u8, seed: u8) -> Vec<u8> {
     let (header, weights) = scalar_image(hidden, seed);
-    let mut out = vec![0; header.buffer_len()];
+    let mut out = vec![0; header.buffer_len(&weights)];
     header.emit(&weights, &mut out).unwrap();
     out
 }

@@ -803,10 +803,10 @@ struct Stage {
 }
 
 impl Stage {
-    const IDENTITY: Self =
+    pub(crate) const IDENTITY: Self =
         Self { half: 0, low: i16::MIN as i32, high: i16::MAX as i32, step: false };
 
-    fn of(layer: &Layer) -> Self {
+    pub(crate) fn of(layer: &Layer) -> Self {
         let half = if layer.output_shift == 0 {
             0
         } else {

@@ -52,6 +52,21 @@ pub struct PiecewiseLinear<const N: usize> {
 }
 
 impl<const N: usize> PiecewiseLinear<N> {
+    /// A compiled network with no pieces: every code is out of range. A `static` can start
+    /// with it and be filled in place ([`PiecewiseLinear::reset`], [`PiecewiseLinear::push_piece`]).
+    pub const EMPTY: Self = Self {
+        starts: [0; N],
+        slopes: [0; N],
+        intercepts: [0; N],
+        pieces: 0,
+        input_shift: 0,
+        code_min: 1,
+        code_max: 0,
+        unit_mm: 0,
+        output_shift: 0,
+        stage: Stage::IDENTITY,
+    };
+
     /// Compiles `network` with `weights`, or `None` if the network is not a `1 → H → 1`
     /// scalar network with a ReLU hidden layer without output shift, has more than `N` pieces,
     /// or could saturate or overflow anywhere in its window (then use
@@ -182,6 +197,159 @@ impl<const N: usize> PiecewiseLinear<N> {
         self.pieces
     }
 
+    /// Piece `k`'s first input `x`, slope and intercept (`acc = slope · x + intercept`).
+    #[must_use]
+    pub fn piece(&self, k: usize) -> Option<(i32, i32, i32)> {
+        if k >= usize::from(self.pieces) {
+            return None;
+        }
+        Some((*self.starts.get(k)?, *self.slopes.get(k)?, *self.intercepts.get(k)?))
+    }
+
+    /// An empty compiled network for `network` (no pieces yet: [`PiecewiseLinear::forward`]
+    /// answers out of range), to be filled in place with [`PiecewiseLinear::push_piece`] — the
+    /// way a small MCU loads the pieces without a second copy on its stack.
+    ///
+    /// Returns `None` unless `network` is a `1 → H → 1` scalar ReLU network.
+    #[must_use]
+    pub fn empty(network: &Network) -> Option<Self> {
+        let mut this = Self {
+            starts: [0; N],
+            slopes: [0; N],
+            intercepts: [0; N],
+            pieces: 0,
+            input_shift: 0,
+            code_min: 0,
+            code_max: 0,
+            unit_mm: 0,
+            output_shift: 0,
+            stage: network.stages[1],
+        };
+        this.reset(network).then_some(this)
+    }
+
+    /// Empties `self` for `network` in place; false (and `self` unchanged) unless `network` is
+    /// a `1 → H → 1` scalar ReLU network.
+    pub fn reset(&mut self, network: &Network) -> bool {
+        let InputEncoding::Scalar { shift: input_shift } = network.input else { return false };
+        let OutputEncoding::Scalar { unit_mm } = network.output else { return false };
+        let [hidden, last] = network.layers() else { return false };
+        if hidden.inputs != 1
+            || last.outputs != 1
+            || hidden.activation != Activation::Relu
+            || hidden.output_shift != 0
+        {
+            return false;
+        }
+        if i32::from(network.code_max).checked_shl(u32::from(input_shift)).is_none() {
+            return false;
+        }
+        self.pieces = 0;
+        self.input_shift = input_shift;
+        self.code_min = network.code_min;
+        self.code_max = network.code_max;
+        self.unit_mm = unit_mm;
+        self.output_shift = last.output_shift;
+        self.stage = network.stages[1];
+        true
+    }
+
+    /// Empties `self` in place for a scalar network given by its parts (as a network image's
+    /// header and output-layer descriptor carry them), without building the [`Network`]: the
+    /// small-flash path. False, `self` unchanged, when the input shift moves the window out of
+    /// `i32` or the output layer is a step layer.
+    pub fn reset_scalar(
+        &mut self,
+        code_min: u16,
+        code_max: u16,
+        input_shift: u8,
+        unit_mm: u8,
+        output: &crate::Layer,
+    ) -> bool {
+        if i32::from(code_max).checked_shl(u32::from(input_shift)).is_none()
+            || input_shift > crate::MAX_INPUT_SHIFT
+            || output.activation == Activation::Step
+            || output.output_shift > crate::MAX_OUTPUT_SHIFT
+            || code_min > code_max
+        {
+            return false;
+        }
+        self.pieces = 0;
+        self.input_shift = input_shift;
+        self.code_min = code_min;
+        self.code_max = code_max;
+        self.unit_mm = unit_mm;
+        self.output_shift = output.output_shift;
+        self.stage = Stage::of(output);
+        true
+    }
+
+    /// Appends a piece. False, and nothing appended, when `N` pieces are there already, the
+    /// first piece does not start at the window's first input, a start does not increase
+    /// strictly or leaves the window, or `slope · x + intercept` leaves `i32` at the piece's
+    /// start or at the previous piece's end. [`PiecewiseLinear::finish`] checks the last end.
+    pub fn push_piece(&mut self, start: i32, slope: i32, intercept: i32) -> bool {
+        let count = usize::from(self.pieces);
+        let x_min = i32::from(self.code_min).wrapping_shl(u32::from(self.input_shift));
+        let x_max = i32::from(self.code_max).wrapping_shl(u32::from(self.input_shift));
+        let valid_start = match count.checked_sub(1).and_then(|last| self.starts.get(last)) {
+            None => start == x_min,
+            Some(&before) => start > before && start <= x_max,
+        };
+        let fits = |x: i32| slope.checked_mul(x).and_then(|p| p.checked_add(intercept)).is_some();
+        if !valid_start || count >= N || !fits(start) {
+            return false;
+        }
+        if let Some(last) = count.checked_sub(1) {
+            // The previous piece ends just before this one starts.
+            let end = start.wrapping_sub(1);
+            let (s, i) = (self.slopes[last], self.intercepts[last]);
+            if s.checked_mul(end).and_then(|p| p.checked_add(i)).is_none() {
+                return false;
+            }
+        }
+        self.starts[count] = start;
+        self.slopes[count] = slope;
+        self.intercepts[count] = intercept;
+        self.pieces = self.pieces.wrapping_add(1);
+        true
+    }
+
+    /// Whether the pieces pushed so far make a complete compiled network: at least one, and the
+    /// last one stays inside `i32` up to the window's end.
+    #[must_use]
+    pub fn finish(&self) -> bool {
+        let x_max = i32::from(self.code_max).wrapping_shl(u32::from(self.input_shift));
+        match usize::from(self.pieces).checked_sub(1) {
+            None => false,
+            Some(last) => self.slopes[last]
+                .checked_mul(x_max)
+                .and_then(|p| p.checked_add(self.intercepts[last]))
+                .is_some(),
+        }
+    }
+
+    /// Rebuilds a compiled network from its pieces (as [`PiecewiseLinear::piece`] lists them),
+    /// without the weights: the form a network image carries so that a small MCU need not
+    /// compile ([eeprom §4.5](../../../docs/eeprom.md#45-compiled-pieces)).
+    ///
+    /// Returns `None` unless `network` is a `1 → H → 1` scalar ReLU network, there are 1 … `N`
+    /// pieces, the first starts at the window's first input, the starts increase strictly and
+    /// stay inside the window, and no piece's `slope · x + intercept` leaves `i32` at its ends.
+    #[must_use]
+    pub fn from_pieces(
+        network: &Network,
+        pieces: impl Iterator<Item = (i32, i32, i32)>,
+    ) -> Option<Self> {
+        let mut this = Self::empty(network)?;
+        for (start, slope, intercept) in pieces {
+            if !this.push_piece(start, slope, intercept) {
+                return None;
+            }
+        }
+        this.finish().then_some(this)
+    }
+
     /// Converts one code: equal to [`Network::forward`] of the compiled network.
     ///
     /// # Rounding
@@ -221,6 +389,39 @@ fn ceil_div(a: i32, b: i32) -> Option<i32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pieces_should_rebuild_the_compiled_network() {
+        use crate::{Layer, SliceWeights};
+        let layers = [
+            Layer::new(1, 2, Activation::Relu, WeightWidth::I8, 0, 0),
+            Layer::new(2, 1, Activation::Identity, WeightWidth::I8, 0, 0),
+        ];
+        let network = Network::try_new(
+            InputEncoding::Scalar { shift: 0 },
+            OutputEncoding::Scalar { unit_mm: 1 },
+            0..=1023,
+            &layers,
+        )
+        .unwrap();
+        // bias, weight for each hidden neuron; then the output bias and two weights.
+        let weights = [156_u8, 255, 1, 212, 254, 2, 0, 0, 1, 2];
+        let weights = SliceWeights::new(&weights);
+        let compiled = PiecewiseLinear::<8>::try_compile(&network, &weights).unwrap();
+        let pieces = (0..usize::from(compiled.pieces())).map(|k| compiled.piece(k).unwrap());
+        let rebuilt = PiecewiseLinear::<8>::from_pieces(&network, pieces).unwrap();
+        assert_eq!(rebuilt, compiled);
+        // Out of order or not starting at the window's start: refused.
+        assert!(PiecewiseLinear::<8>::from_pieces(&network, [(5, 0, 0)].into_iter()).is_none());
+        assert!(
+            PiecewiseLinear::<8>::from_pieces(&network, [(0, 0, 0), (0, 1, 0)].into_iter())
+                .is_none()
+        );
+        assert!(
+            PiecewiseLinear::<1>::from_pieces(&network, [(0, 0, 0), (9, 1, 0)].into_iter())
+                .is_none()
+        );
+    }
 
     #[test]
     fn floor_and_ceil_division_should_round_towards_their_sides() {

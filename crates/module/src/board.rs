@@ -43,20 +43,39 @@ pub trait SerialLink {
 ///   the reset cause says so) and MAY return first (the simulation returns and marks the
 ///   board as restarting).
 /// - [`System::feed_watchdog`] MUST be cheap; the logic calls it at least every 100 ms.
+/// - [`System::delay_us`] MUST wait at least `us` microseconds (interrupts keep running) and
+///   SHOULD not wait much longer; [`System::now_ms`] advances meanwhile.
 pub trait System {
     /// Milliseconds since start-up.
     fn now_ms(&mut self) -> u32;
+    /// Busy-waits.
+    fn delay_us(&mut self, us: u16);
     /// Restarts the MCU.
     fn restart(&mut self);
     /// Resets the watchdog timer.
     fn feed_watchdog(&mut self);
 }
 
+/// The sensors' analog side: the MCU's ADC and the sensor supply switch.
+///
+/// # Contract
+/// - [`Sensors::read_adc`] MUST return a fresh 10-bit conversion (0 … 1023) of the ADC channel
+///   wired to sensor input `input` (1 … 8), or `None` when that input has no channel on this
+///   board. It MAY block for one conversion (≈ 110 µs).
+/// - [`Sensors::select_power`] MUST power supply line `line` (1 … 15) of the 74HCT4514 alone,
+///   or no line for `None` (decoder address 0), within a microsecond.
+pub trait Sensors {
+    /// Converts the ADC channel of input 1 … 8.
+    fn read_adc(&mut self, input: u8) -> Option<u16>;
+    /// Powers one supply line, or none.
+    fn select_power(&mut self, line: Option<u8>);
+}
+
 /// Everything the module's logic drives, bundled so that one value is passed around.
 ///
 /// The I²C bus is [`embedded_hal::i2c::I2c`]: the EEPROM and the PCF8591 converters sit on it,
 /// with the module as the bus master.
-pub trait Board: System {
+pub trait Board: System + Sensors {
     /// The serial link to the host.
     type Link: SerialLink;
     /// The I²C bus, module as master.

@@ -32,7 +32,10 @@
 #![deny(missing_docs, rustdoc::broken_intra_doc_links)]
 
 pub mod board;
+pub mod convert;
+pub mod eeprom;
 mod module;
+pub mod sensors;
 #[cfg(feature = "testing")]
 pub mod testing;
 

@@ -1,17 +1,28 @@
 //! The command loop: frames in, exactly one response out for each request.
 
+use emr_eeprom::{Directory, EepromRead};
+use emr_mlp::Output;
 use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
-use emr_proto::request::opcode;
+use emr_proto::request::{COMMIT_CHANGE_MODEL, SENSOR_COUNT, opcode};
 use emr_proto::{
-    ErrorCode, ErrorReply, FaultReport, MAX_FRAME_LEN, Mcu, ModuleState, PROTOCOL_VERSION, Refusal,
-    Request, RequestFrame, ResetCause, Response, ResponseFrame, SlotState, Status, StatusFlags,
+    Distance, ErrorCode, ErrorReply, FaultReport, FaultSource, MAX_FRAME_LEN, Mcu, ModuleState,
+    PROTOCOL_VERSION, Quality, Refusal, Request, RequestFrame, ResetCause, Response, ResponseFrame,
+    SensorId, SlotState, SlotStates, Status, StatusFlags,
 };
 
 use crate::board::{Board, SerialLink};
+use crate::convert::{Converter, ImageFault, adc_kind_of, warm_up_ms};
+use crate::eeprom::{Eeprom, EepromError};
+use crate::sensors::{self, ReadError, Supply};
+
+/// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
+pub const UNLOCK_MS: u32 = 10_000;
+/// Network banks in the EEPROM.
+const BANKS: usize = emr_eeprom::layout::BANK_COUNT as usize;
 
 /// The 7-bit I²C address of the 24C256 EEPROM (A0–A2 tied low).
-pub const EEPROM_ADDRESS: u8 = 0x50;
+pub const EEPROM_ADDRESS: u8 = crate::eeprom::ADDRESS;
 
 /// What the firmware says of itself in the status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,21 +38,50 @@ pub struct Identity {
 /// Feed it with [`Module::poll`] (UART bytes) or [`Module::handle_frame`] (a frame from another
 /// transport, such as I²C). It answers every request with exactly one response and never
 /// panics, whatever the bytes.
+///
+/// The receive buffer, the response buffer and a payload scratch buffer live here, not on the
+/// stack: on the AVR a stack frame beyond 63 bytes makes every access to it several
+/// instructions long.
 #[derive(Debug, Clone)]
 pub struct Module {
+    decoder: cobs::Decoder<MAX_FRAME_LEN>,
+    reply: Reply,
+    /// Payload bytes a response borrows (EEPROM data, the 32 values of `y` and `d`).
+    scratch: [u8; emr_proto::MAX_PAYLOAD],
+    state: State,
+}
+
+/// The last response, kept for a retransmitted request (protocol §2.2).
+#[derive(Debug, Clone)]
+struct Reply {
+    buffer: [u8; MAX_FRAME_LEN],
+    len: usize,
+    /// Sequence number and CRC of the request `buffer` answers.
+    answered: Option<(u8, u16)>,
+}
+
+/// Everything but the buffers.
+#[derive(Debug, Clone)]
+struct State {
     identity: Identity,
     state: ModuleState,
     reset_cause: ResetCause,
     flags: StatusFlags,
     started_ms: u32,
-    decoder: cobs::Decoder<MAX_FRAME_LEN>,
-    /// The last response sent, kept for a retransmitted request (protocol §2.2).
-    response: [u8; MAX_FRAME_LEN],
-    response_len: usize,
-    /// Sequence number and CRC of the request `response` answers.
-    answered: Option<(u8, u16)>,
     counters: FaultReport,
     restart_pending: bool,
+    /// The current EEPROM directory and its page, if one is valid.
+    directory: Option<(Directory, usize)>,
+    /// Per bank: its state (a slot state nibble, the image's ADC kind in the high nibble) and
+    /// its image's model.
+    banks: [(u8, u8); BANKS],
+    /// Slot state of each input.
+    slots: SlotStates,
+    /// The converter used last (the head sensor's, in practice).
+    cached: Converter,
+    supply: Supply,
+    /// EEPROM writes are allowed until this time (protocol §3.12).
+    unlocked_until_ms: Option<u32>,
 }
 
 impl Module {
@@ -49,41 +89,56 @@ impl Module {
     #[must_use]
     pub const fn new(identity: Identity) -> Self {
         Self {
-            identity,
-            state: ModuleState::Starting,
-            reset_cause: ResetCause(0),
-            flags: StatusFlags(0),
-            started_ms: 0,
             decoder: cobs::Decoder::new(),
-            response: [0; MAX_FRAME_LEN],
-            response_len: 0,
-            answered: None,
-            counters: FaultReport {
-                flags: emr_proto::FaultFlags(0),
-                faulty_sensors: 0,
-                frames_ok: 0,
-                crc_errors: 0,
-                malformed: 0,
-                too_long: 0,
-                rx_overruns: 0,
-                last_error: [0; 2],
+            reply: Reply { buffer: [0; MAX_FRAME_LEN], len: 0, answered: None },
+            scratch: [0; emr_proto::MAX_PAYLOAD],
+            state: State {
+                identity,
+                state: ModuleState::Starting,
+                reset_cause: ResetCause(0),
+                flags: StatusFlags(0),
+                started_ms: 0,
+                counters: FaultReport {
+                    flags: emr_proto::FaultFlags(0),
+                    faulty_sensors: 0,
+                    frames_ok: 0,
+                    crc_errors: 0,
+                    malformed: 0,
+                    too_long: 0,
+                    rx_overruns: 0,
+                    last_error: [0; 2],
+                },
+                restart_pending: false,
+                directory: None,
+                banks: [(0, 0); BANKS],
+                slots: SlotStates::EMPTY,
+                cached: Converter::NONE,
+                supply: Supply::new(),
+                unlocked_until_ms: None,
             },
-            restart_pending: false,
         }
     }
 
     /// The start-up sequence (seed §6.6.2): the interfaces are up when this is called; it probes
     /// the EEPROM, then announces readiness with the ready event (protocol §2.2).
     pub fn start<B: Board>(&mut self, board: &mut B, reset_cause: ResetCause) {
-        self.reset_cause = reset_cause;
-        self.started_ms = board.now_ms();
-        let present = eeprom_present(board.bus());
-        self.flags = self.flags.with(StatusFlags::EEPROM_PRESENT, present);
+        let state = &mut self.state;
+        state.reset_cause = reset_cause;
+        state.started_ms = board.now_ms();
+        board.select_power(None);
+        let present = Eeprom::new(board.bus()).is_present();
+        state.flags = state.flags.with(StatusFlags::EEPROM_PRESENT, present);
         board.feed_watchdog();
-        self.state = ModuleState::Ready;
-        let status = self.status(board);
-        self.respond(EVENT_SEQ, opcode::READY, Ok(Response::Status(status)));
-        self.answered = None;
+        state.load_images(board);
+        state.state = ModuleState::Ready;
+        let status = state.status(board);
+        self.reply.build(
+            &mut self.state.counters,
+            EVENT_SEQ,
+            opcode::READY,
+            Ok(Response::Status(status)),
+        );
+        self.reply.answered = None;
         self.send_response(board.link());
     }
 
@@ -92,13 +147,14 @@ impl Module {
     pub fn poll<B: Board>(&mut self, board: &mut B) {
         board.feed_watchdog();
         let overruns = board.link().take_overruns();
-        self.counters.rx_overruns = self.counters.rx_overruns.saturating_add(overruns);
+        let counters = &mut self.state.counters;
+        counters.rx_overruns = counters.rx_overruns.saturating_add(overruns);
         while let Some(byte) = board.link().read_byte() {
             if let Some(answer) = self.push_byte(byte, board) {
                 if answer {
                     self.send_response(board.link());
                 }
-                if self.restart_pending {
+                if self.state.restart_pending {
                     board.restart();
                     return;
                 }
@@ -109,23 +165,25 @@ impl Module {
     /// Feeds one UART byte; `Some(true)` when a response is ready in the buffer, `Some(false)`
     /// when a frame ended without an answer.
     fn push_byte<B: Board>(&mut self, byte: u8, board: &mut B) -> Option<bool> {
+        let counters = &mut self.state.counters;
         let refusal = match self.decoder.push(byte)? {
             Decoded::Frame(raw) => {
-                // Copy the frame out of the decoder so that it can be parsed while `self` is
-                // borrowed mutably.
-                let mut frame = [0u8; MAX_FRAME_LEN];
-                let len = raw.len().min(MAX_FRAME_LEN);
-                frame[..len].copy_from_slice(&raw[..len]);
-                return Some(self.handle_frame(&frame[..len], board).is_some());
+                return Some(handle(
+                    &mut self.state,
+                    &mut self.reply,
+                    &mut self.scratch,
+                    raw,
+                    board,
+                ));
             }
             Decoded::Discarded { error, head } => {
                 let code = match error {
                     cobs::FrameError::TooLong => {
-                        self.counters.too_long = self.counters.too_long.saturating_add(1);
+                        counters.too_long = counters.too_long.saturating_add(1);
                         ErrorCode::FrameTooLong
                     }
                     cobs::FrameError::Malformed => {
-                        self.counters.malformed = self.counters.malformed.saturating_add(1);
+                        counters.malformed = counters.malformed.saturating_add(1);
                         ErrorCode::Malformed
                     }
                 };
@@ -137,73 +195,121 @@ impl Module {
                 }
             }
         };
-        self.refuse(refusal);
+        self.reply.refuse(counters, refusal);
         Some(true)
     }
 
     /// Handles one raw frame (COBS removed) from any transport; returns the raw response to send,
     /// or `None` when the frame cannot be answered (too short to carry a sequence number).
     pub fn handle_frame<B: Board>(&mut self, raw: &[u8], board: &mut B) -> Option<&[u8]> {
-        match RequestFrame::parse(raw) {
-            Ok(frame) => {
-                self.counters.frames_ok = self.counters.frames_ok.saturating_add(1);
-                let crc = emr_proto::Frame::new_unchecked(raw).crc();
-                if self.answered == Some((frame.seq, crc)) {
-                    // A retransmission: the response is still in the buffer (protocol §2.2).
-                    return Some(self.last_response());
-                }
-                let outcome = self.execute(frame.request, board);
-                self.respond(frame.seq, frame.request.opcode(), outcome);
-                self.answered = Some((frame.seq, crc));
-            }
-            Err(refusal) => {
-                if raw.len() < 2 {
-                    self.counters.malformed = self.counters.malformed.saturating_add(1);
-                    return None;
-                }
-                match refusal.reply.code {
-                    ErrorCode::BadCrc => {
-                        self.counters.crc_errors = self.counters.crc_errors.saturating_add(1)
-                    }
-                    ErrorCode::Malformed => {
-                        self.counters.malformed = self.counters.malformed.saturating_add(1)
-                    }
-                    _ => self.counters.frames_ok = self.counters.frames_ok.saturating_add(1),
-                }
-                self.refuse(refusal);
-            }
+        if handle(&mut self.state, &mut self.reply, &mut self.scratch, raw, board) {
+            Some(self.last_response())
+        } else {
+            None
         }
-        Some(self.last_response())
-    }
-
-    fn refuse(&mut self, refusal: Refusal) {
-        self.respond(refusal.seq, refusal.op, Err(refusal.reply));
-        self.answered = None;
     }
 
     /// The raw response last built.
     #[must_use]
     pub fn last_response(&self) -> &[u8] {
-        &self.response[..self.response_len]
+        self.reply.buffer.get(..self.reply.len).unwrap_or(&[])
     }
 
     /// Whether a `z` request asked for a restart.
     #[must_use]
     pub const fn restart_pending(&self) -> bool {
-        self.restart_pending
+        self.state.restart_pending
     }
 
     /// The module's state.
     #[must_use]
     pub const fn state(&self) -> ModuleState {
-        self.state
+        self.state.state
     }
 
-    fn execute<B: Board>(
+    fn send_response<L: SerialLink>(&self, link: &mut L) {
+        write_uart_frame(self.last_response(), |byte| link.write_byte(byte));
+    }
+}
+
+/// Answers one raw frame into `reply`; false when it cannot be answered.
+fn handle<B: Board>(
+    state: &mut State,
+    reply: &mut Reply,
+    scratch: &mut [u8; emr_proto::MAX_PAYLOAD],
+    raw: &[u8],
+    board: &mut B,
+) -> bool {
+    let counters = &mut state.counters;
+    match RequestFrame::parse(raw) {
+        Ok(frame) => {
+            counters.frames_ok = counters.frames_ok.saturating_add(1);
+            let crc = emr_proto::Frame::new_unchecked(raw).crc();
+            if reply.answered == Some((frame.seq, crc)) {
+                // A retransmission: the response is still in the buffer (protocol §2.2).
+                return true;
+            }
+            let outcome = state.execute(frame.request, board, scratch);
+            reply.build(&mut state.counters, frame.seq, frame.request.opcode(), outcome);
+            reply.answered = Some((frame.seq, crc));
+        }
+        Err(refusal) => {
+            if raw.len() < 2 {
+                counters.malformed = counters.malformed.saturating_add(1);
+                return false;
+            }
+            match refusal.reply.code {
+                ErrorCode::BadCrc => counters.crc_errors = counters.crc_errors.saturating_add(1),
+                ErrorCode::Malformed => counters.malformed = counters.malformed.saturating_add(1),
+                _ => counters.frames_ok = counters.frames_ok.saturating_add(1),
+            }
+            reply.refuse(counters, refusal);
+        }
+    }
+    true
+}
+
+impl Reply {
+    fn refuse(&mut self, counters: &mut FaultReport, refusal: Refusal) {
+        self.build(counters, refusal.seq, refusal.op, Err(refusal.reply));
+        self.answered = None;
+    }
+
+    /// Builds the raw response in the buffer.
+    fn build(
+        &mut self,
+        counters: &mut FaultReport,
+        seq: u8,
+        op: u8,
+        outcome: Result<Response<'_>, ErrorReply>,
+    ) {
+        if let Err(reply) = outcome {
+            counters.last_error = [reply.code.to_byte(), reply.detail];
+        }
+        let frame = ResponseFrame { seq, op, outcome };
+        self.len = match frame.emit(&mut self.buffer) {
+            Ok(len) => len,
+            // Every payload the module builds fits; should one not, say so rather than send a
+            // truncated frame.
+            Err(_) => ResponseFrame {
+                seq,
+                op,
+                outcome: Err(ErrorReply::new(ErrorCode::HardwareFault, 0)),
+            }
+            .emit(&mut self.buffer)
+            .unwrap_or(0),
+        };
+    }
+}
+
+impl State {
+    fn execute<'s, B: Board>(
         &mut self,
         request: Request<'_>,
         board: &mut B,
-    ) -> Result<Response<'static>, ErrorReply> {
+        scratch: &'s mut [u8; emr_proto::MAX_PAYLOAD],
+    ) -> Result<Response<'s>, ErrorReply> {
+        self.expire_unlock(board.now_ms());
         match request {
             Request::Status => Ok(Response::Status(self.status(board))),
             Request::Faults => {
@@ -215,21 +321,40 @@ impl Module {
                 self.restart_pending = true;
                 Ok(Response::Done)
             }
+            Request::Adc(sensor) => {
+                self.raw_reading(board, sensor).map(|raw| Response::Adc { raw })
+            }
+            Request::Distance(sensor) => self.distance(board, sensor).map(Response::Distance),
+            Request::AllAdc => {
+                self.sweep(board, false, scratch);
+                Ok(Response::AllAdc(input_values(scratch)))
+            }
+            Request::AllDistances => {
+                self.sweep(board, true, scratch);
+                Ok(Response::AllDistances(input_values(scratch)))
+            }
+            Request::EepromRead { address, len } => {
+                let data =
+                    scratch.get_mut(..usize::from(len)).ok_or(ErrorReply::bad_argument(2))?;
+                self.eeprom_read(board, address, data)?;
+                Ok(Response::EepromData(data))
+            }
+            Request::Unlock => {
+                self.unlocked_until_ms = Some(board.now_ms().wrapping_add(UNLOCK_MS));
+                self.flags = self.flags.with(StatusFlags::EEPROM_UNLOCKED, true);
+                Ok(Response::Done)
+            }
+            Request::EepromWrite { address, data } => self.eeprom_write(board, address, data),
+            Request::CommitImage { bank, model, inputs, flags } => {
+                self.commit_image(board, bank, model, inputs, flags)
+            }
             // Valid requests whose part of the module is not built yet.
-            Request::Adc(_)
-            | Request::Distance(_)
-            | Request::AllAdc
-            | Request::AllDistances
-            | Request::Scan
+            Request::Scan
             | Request::Motor(..)
             | Request::GetScanConfig
             | Request::SetScanConfig(_)
             | Request::Ranges { .. }
             | Request::Grid { .. }
-            | Request::EepromRead { .. }
-            | Request::Unlock
-            | Request::EepromWrite { .. }
-            | Request::CommitImage { .. }
             | Request::Power(_)
             | Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
         }
@@ -245,37 +370,285 @@ impl Module {
             flags: self.flags,
             uptime_ms: board.now_ms().wrapping_sub(self.started_ms),
             last_error: self.counters.last_error[0],
-            slots: [SlotState::Empty; 32],
+            slots: self.slots,
         }
     }
+}
 
-    /// Builds the raw response in the buffer.
-    fn respond(&mut self, seq: u8, op: u8, outcome: Result<Response<'_>, ErrorReply>) {
-        if let Err(reply) = outcome {
-            self.counters.last_error = [reply.code.to_byte(), reply.detail];
-        }
-        let frame = ResponseFrame { seq, op, outcome };
-        self.response_len = match frame.emit(&mut self.response) {
-            Ok(len) => len,
-            // Every payload the module builds fits; should one not, say so rather than send a
-            // truncated frame.
-            Err(_) => ResponseFrame {
-                seq,
-                op,
-                outcome: Err(ErrorReply::new(ErrorCode::HardwareFault, 0)),
+impl State {
+    fn slot_state(&self, index: usize) -> SlotState {
+        self.slots.get(index)
+    }
+
+    fn set_slot_state(&mut self, index: usize, state: SlotState) {
+        self.slots.set(index, state);
+    }
+
+    /// Reads the directory, checks every committed image, and sets the slot states (seed
+    /// §6.6.2: "load the conversion network from the EEPROM").
+    fn load_images<B: Board>(&mut self, board: &mut B) {
+        self.cached = Converter::NONE;
+        self.slots = SlotStates::EMPTY;
+        self.banks = [(0, 0); BANKS];
+        let mut eeprom = Eeprom::new(board.bus());
+        self.directory = match emr_eeprom::read_directory(&mut eeprom) {
+            Ok(found) => found,
+            Err(_) => {
+                // Unreadable: every input that might have had an image says so.
+                for index in 0..usize::from(SENSOR_COUNT) {
+                    self.set_slot_state(index, SlotState::Unreadable);
+                }
+                return;
             }
-            .emit(&mut self.response)
-            .unwrap_or(0),
         };
+        let Some((directory, _)) = self.directory else { return };
+        for bank in 0..BANKS as u8 {
+            let Some(copy) = directory.committed_copy(bank) else { continue };
+            board.feed_watchdog();
+            let state = match Converter::check(&mut Eeprom::new(board.bus()), bank, copy) {
+                Ok((_, header)) => {
+                    self.banks[usize::from(bank)].1 = header.sensor_model;
+                    // The ADC kind is checked per input below; remember it in the high bits.
+                    (if copy == 0 { SlotState::ValidA } else { SlotState::ValidB }).to_nibble()
+                        | header.adc_kind << 4
+                }
+                Err(fault) => fault.slot_state().to_nibble(),
+            };
+            self.banks[usize::from(bank)].0 = state;
+        }
+        for input in 1..=SENSOR_COUNT {
+            let Some(bank) = directory.bank_of(input) else { continue };
+            let (state, _) = self.banks.get(usize::from(bank)).copied().unwrap_or((0, 0));
+            let slot = match SlotState::from_nibble(state) {
+                SlotState::Empty => SlotState::Empty,
+                valid if valid.is_valid() && state >> 4 != adc_kind_of(input) => {
+                    SlotState::WrongModel
+                }
+                other => other,
+            };
+            self.set_slot_state(usize::from(input - 1), slot);
+        }
     }
 
-    fn send_response<L: SerialLink>(&self, link: &mut L) {
-        write_uart_frame(self.last_response(), |byte| link.write_byte(byte));
+    /// The converter of `sensor`, from the cache or loaded now (and cached).
+    fn converter<B: Board>(
+        &mut self,
+        board: &mut B,
+        sensor: SensorId,
+    ) -> Result<Option<&Converter>, ImageFault> {
+        if !self.slot_state(sensor.index()).is_valid() {
+            return Ok(None);
+        }
+        let Some((directory, _)) = self.directory else { return Ok(None) };
+        let Some(bank) = directory.bank_of(sensor.number()) else { return Ok(None) };
+        let Some(copy) = directory.committed_copy(bank) else { return Ok(None) };
+        if !self.cached.is_loaded() || !self.cached.holds(bank, copy) {
+            self.cached.load(&mut Eeprom::new(board.bus()), bank, copy)?;
+        }
+        Ok(Some(&self.cached))
+    }
+
+    fn warm_up_of(&self, sensor: SensorId) -> u16 {
+        let model = self
+            .directory
+            .and_then(|(d, _)| d.bank_of(sensor.number()))
+            .and_then(|bank| self.banks.get(usize::from(bank)))
+            .map_or(0, |&(_, model)| model);
+        warm_up_ms(model)
+    }
+
+    /// Median raw reading of `sensor`, after its warm-up.
+    fn raw_reading_with<B: Board>(
+        &mut self,
+        board: &mut B,
+        sensor: SensorId,
+    ) -> Result<(u16, bool), ErrorReply> {
+        let warm_up = self.warm_up_of(sensor);
+        self.supply.ready(board, sensor.number(), warm_up);
+        sensors::median(board, sensor.number(), sensors::READ_SAMPLES).map_err(
+            |error| match error {
+                ReadError::NoConverter => {
+                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Converter as u8)
+                }
+                ReadError::Bus => {
+                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::I2cBus as u8)
+                }
+            },
+        )
+    }
+
+    /// Raw readings (`u16::MAX` without a converter) or distances (0 without one) of every
+    /// input, into `out` as the payload of `y` or `d`.
+    fn sweep<B: Board>(
+        &mut self,
+        board: &mut B,
+        distances: bool,
+        out: &mut [u8; emr_proto::MAX_PAYLOAD],
+    ) {
+        let mut number = 1;
+        for pair in out.chunks_exact_mut(2) {
+            let value = match SensorId::new(number) {
+                Some(sensor) if distances => {
+                    self.distance(board, sensor).map_or(0, |d| d.distance_mm)
+                }
+                Some(sensor) => self.raw_reading(board, sensor).unwrap_or(u16::MAX),
+                None => 0,
+            };
+            pair.copy_from_slice(&value.to_le_bytes());
+            number += 1;
+        }
+    }
+
+    fn raw_reading<B: Board>(
+        &mut self,
+        board: &mut B,
+        sensor: SensorId,
+    ) -> Result<u16, ErrorReply> {
+        self.raw_reading_with(board, sensor).map(|(raw, _)| raw)
+    }
+
+    fn distance<B: Board>(
+        &mut self,
+        board: &mut B,
+        sensor: SensorId,
+    ) -> Result<Distance, ErrorReply> {
+        let (raw, noisy) = self.raw_reading_with(board, sensor)?;
+        let mut quality = Quality(0).with(Quality::NOISY, noisy);
+        let output = match self.converter(board, sensor) {
+            Ok(Some(converter)) => converter.convert(raw),
+            Ok(None) => {
+                quality = quality.with(Quality::NO_IMAGE, true);
+                Output::OutOfRange
+            }
+            Err(_) => {
+                return Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8));
+            }
+        };
+        let distance_mm = match output {
+            Output::InRange { distance_mm } => distance_mm,
+            Output::OutOfRange => {
+                if !quality.contains(Quality::NO_IMAGE) {
+                    quality = quality.with(Quality::OUT_OF_RANGE, true);
+                }
+                0
+            }
+        };
+        Ok(Distance { distance_mm, raw, quality })
+    }
+
+    fn expire_unlock(&mut self, now_ms: u32) {
+        if let Some(until) = self.unlocked_until_ms {
+            // Wrapping comparison: expired when `now` has passed `until`.
+            if now_ms.wrapping_sub(until) < u32::MAX / 2 {
+                self.lock();
+            }
+        }
+    }
+
+    fn lock(&mut self) {
+        self.unlocked_until_ms = None;
+        self.flags = self.flags.with(StatusFlags::EEPROM_UNLOCKED, false);
+    }
+
+    fn eeprom_read<B: Board>(
+        &mut self,
+        board: &mut B,
+        address: u16,
+        data: &mut [u8],
+    ) -> Result<(), ErrorReply> {
+        if u32::from(address) + data.len() as u32 > crate::eeprom::SIZE_BYTES {
+            return Err(ErrorReply::bad_argument(0));
+        }
+        Eeprom::new(board.bus()).read(address, data).map_err(|e| eeprom_fault(&e))
+    }
+
+    fn eeprom_write<B: Board>(
+        &mut self,
+        board: &mut B,
+        address: u16,
+        data: &[u8],
+    ) -> Result<Response<'static>, ErrorReply> {
+        if self.unlocked_until_ms.is_none() {
+            return Err(ErrorReply::new(ErrorCode::Locked, 0));
+        }
+        let offset = address % crate::eeprom::PAGE_BYTES;
+        if usize::from(offset) + data.len() > usize::from(crate::eeprom::PAGE_BYTES)
+            || u32::from(address) + data.len() as u32 > crate::eeprom::SIZE_BYTES
+        {
+            return Err(ErrorReply::bad_argument(0));
+        }
+        let result = Eeprom::new(board.bus()).write_verified(address, data);
+        self.flags = self
+            .flags
+            .with(StatusFlags::EEPROM_WRITE_PROTECTED, result == Err(EepromError::WriteProtected));
+        result.map_err(|e| eeprom_fault(&e))?;
+        self.unlocked_until_ms = Some(board.now_ms().wrapping_add(UNLOCK_MS));
+        Ok(Response::Done)
+    }
+
+    fn commit_image<B: Board>(
+        &mut self,
+        board: &mut B,
+        bank: u8,
+        model: u8,
+        inputs: u32,
+        flags: u8,
+    ) -> Result<Response<'static>, ErrorReply> {
+        let bad_image = |detail| ErrorReply::new(ErrorCode::BadImage, detail);
+        if self.unlocked_until_ms.is_none() {
+            return Err(ErrorReply::new(ErrorCode::Locked, 0));
+        }
+        let (directory, page) = self.directory.unwrap_or((Directory::EMPTY, 1));
+        let copy = directory.inactive_copy(bank);
+        let (_, header) = Converter::check(&mut Eeprom::new(board.bus()), bank, copy).map_err(
+            |fault| match fault {
+                ImageFault::Unreadable => {
+                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8)
+                }
+                ImageFault::Invalid => bad_image(1),
+                ImageFault::Unsupported => bad_image(3),
+            },
+        )?;
+        if header.sensor_model != model {
+            return Err(bad_image(2));
+        }
+        let mut next = directory.with_commit(bank, copy);
+        for input in 1..=SENSOR_COUNT {
+            if inputs & (1 << (input - 1)) == 0 {
+                continue;
+            }
+            if adc_kind_of(input) != header.adc_kind {
+                return Err(bad_image(5));
+            }
+            let current_model = directory
+                .bank_of(input)
+                .and_then(|b| self.banks.get(usize::from(b)))
+                .map(|&(_, m)| m);
+            let valid = self.slot_state(usize::from(input - 1)).is_valid();
+            if valid && current_model != Some(model) && flags & COMMIT_CHANGE_MODEL == 0 {
+                return Err(bad_image(2));
+            }
+            next.slots[usize::from(input - 1)] = bank;
+        }
+        emr_eeprom::commit_directory(&mut Eeprom::new(board.bus()), &next, page)
+            .map_err(|_| ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8))?;
+        self.lock();
+        self.load_images(board);
+        Ok(Response::Done)
     }
 }
 
-/// Whether the EEPROM acknowledges its address (a one-byte read at address 0 after setting it).
-fn eeprom_present<I: embedded_hal::i2c::I2c>(bus: &mut I) -> bool {
-    let mut byte = [0u8; 1];
-    bus.write_read(EEPROM_ADDRESS, &[0, 0], &mut byte).is_ok()
+fn eeprom_fault(error: &EepromError) -> ErrorReply {
+    let source = match error {
+        EepromError::Bus => FaultSource::I2cBus,
+        _ => FaultSource::Eeprom,
+    };
+    ErrorReply::new(ErrorCode::HardwareFault, source as u8)
 }
+
+fn input_values(bytes: &[u8; emr_proto::MAX_PAYLOAD]) -> emr_proto::InputValues<'_> {
+    emr_proto::InputValues::from_array(bytes)
+}
+
+// The scratch buffer is exactly the 64 bytes of 32 values.
+const _: () = assert!(emr_proto::InputValues::LEN == emr_proto::MAX_PAYLOAD);

@@ -17,7 +17,7 @@ use emr_proto::frame::write_uart_frame;
 use emr_proto::{MAX_FRAME_LEN, RequestFrame};
 
 use crate::EEPROM_ADDRESS;
-use crate::board::{Board, SerialLink, System};
+use crate::board::{Board, Sensors, SerialLink, System};
 
 /// A serial link made of two queues.
 #[derive(Debug, Default, Clone)]
@@ -45,25 +45,34 @@ impl SerialLink for QueueLink {
 }
 
 /// An I²C bus with a 32 KiB EEPROM at [`EEPROM_ADDRESS`] (16-bit addressing, wrapping
-/// within the chip; no page or write-cycle model), or nothing when `eeprom` is `None`.
+/// within the chip; no page or write-cycle model), or nothing when `eeprom` is `None`, and up
+/// to six PCF8591 converters at `0x48 + k` whose four channels read fixed values.
 #[derive(Debug, Clone)]
 pub struct MemoryBus {
-    /// The EEPROM's contents; `None` makes every transfer NACK.
+    /// The EEPROM's contents; `None` makes every transfer to it NACK.
     pub eeprom: Option<Vec<u8>>,
+    /// PCF8591 k's channel values, `None` for an absent converter.
+    pub converters: [Option<[u8; 4]>; 6],
     pointer: u16,
+    channel: [u8; 6],
 }
 
 impl MemoryBus {
     /// A bus with an erased (all `0xFF`) EEPROM.
     #[must_use]
     pub fn with_eeprom() -> Self {
-        Self { eeprom: Some(std::vec![0xFF; 32 * 1024]), pointer: 0 }
+        Self {
+            eeprom: Some(std::vec![0xFF; 32 * 1024]),
+            converters: [None; 6],
+            pointer: 0,
+            channel: [0; 6],
+        }
     }
 
     /// A bus with nothing on it.
     #[must_use]
     pub fn empty() -> Self {
-        Self { eeprom: None, pointer: 0 }
+        Self { eeprom: None, converters: [None; 6], pointer: 0, channel: [0; 6] }
     }
 }
 
@@ -83,6 +92,23 @@ impl ErrorType for MemoryBus {
 
 impl i2c::I2c for MemoryBus {
     fn transaction(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), Nack> {
+        if let Some(index) = address.checked_sub(0x48).map(usize::from).filter(|&i| i < 6) {
+            let values = self.converters[index].ok_or(Nack)?;
+            for operation in operations {
+                match operation {
+                    Operation::Write(bytes) => {
+                        if let Some(&control) = bytes.last() {
+                            self.channel[index] = control & 0x03;
+                        }
+                    }
+                    Operation::Read(buffer) => {
+                        // The first byte is the previous conversion; model it as the same value.
+                        buffer.fill(values[usize::from(self.channel[index])]);
+                    }
+                }
+            }
+            return Ok(());
+        }
         let memory = match (&mut self.eeprom, address) {
             (Some(memory), EEPROM_ADDRESS) => memory,
             _ => return Err(Nack),
@@ -123,8 +149,16 @@ pub struct TestBoard {
     pub link: QueueLink,
     /// The I²C bus.
     pub bus: MemoryBus,
-    /// The clock, in milliseconds; tests advance it.
+    /// The clock, in milliseconds; tests advance it, and `delay_us` does.
     pub now_ms: u32,
+    /// Microseconds of delay not yet a whole millisecond.
+    pub now_us_fraction: u16,
+    /// The 10-bit reading of inputs 1 … 8 (`None`: no ADC channel).
+    pub adc: [Option<u16>; 8],
+    /// The powered supply line.
+    pub power_line: Option<u8>,
+    /// Every supply switch, with the time it happened.
+    pub power_log: Vec<(u32, Option<u8>)>,
     /// Restarts requested.
     pub restarts: u32,
     /// Watchdog feeds seen.
@@ -140,6 +174,10 @@ impl TestBoard {
             link: QueueLink::default(),
             bus: MemoryBus::with_eeprom(),
             now_ms: 0,
+            now_us_fraction: 0,
+            adc: [Some(512); 8],
+            power_line: None,
+            power_log: Vec::new(),
             restarts: 0,
             watchdog_feeds: 0,
             decoder: Decoder::new(),
@@ -185,12 +223,29 @@ impl System for TestBoard {
         self.now_ms
     }
 
+    fn delay_us(&mut self, us: u16) {
+        let total = u32::from(self.now_us_fraction) + u32::from(us);
+        self.now_ms = self.now_ms.wrapping_add(total / 1000);
+        self.now_us_fraction = u16::try_from(total % 1000).unwrap_or(0);
+    }
+
     fn restart(&mut self) {
         self.restarts = self.restarts.saturating_add(1);
     }
 
     fn feed_watchdog(&mut self) {
         self.watchdog_feeds = self.watchdog_feeds.saturating_add(1);
+    }
+}
+
+impl Sensors for TestBoard {
+    fn read_adc(&mut self, input: u8) -> Option<u16> {
+        self.adc.get(usize::from(input).checked_sub(1)?).copied().flatten()
+    }
+
+    fn select_power(&mut self, line: Option<u8>) {
+        self.power_line = line;
+        self.power_log.push((self.now_ms, line));
     }
 }
 

@@ -9,7 +9,7 @@ use emr_proto::crc::crc16;
 use emr_proto::testing::request;
 use emr_proto::{
     ErrorCode, ErrorReply, Mcu, ModuleState, Request, RequestFrame, ResetCause, Response,
-    ResponseFrame, SensorId, StatusFlags,
+    ResponseFrame, StatusFlags,
 };
 use proptest::prelude::*;
 
@@ -163,7 +163,7 @@ fn faults_should_count_what_went_wrong() {
 #[test]
 fn not_built_requests_should_be_not_implemented() {
     let (mut module, mut board) = started();
-    board.send_request(RequestFrame { seq: 1, request: Request::Adc(SensorId::HEAD) });
+    board.send_request(RequestFrame { seq: 1, request: Request::Scan });
     let frames = exchange(&mut module, &mut board);
     let response = ResponseFrame::parse(&frames[0]).unwrap();
     assert_eq!(response.outcome, Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));

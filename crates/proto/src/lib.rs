@@ -58,16 +58,16 @@ pub use request::{
     ScanConfig, ScanMode, SensorId,
 };
 pub use response::{
-    Distance, FaultFlags, FaultReport, GridChunk, Mcu, ModuleState, MotorFlags, MotorStatus,
-    PowerFlags, PowerStatus, Quality, RangeSample, RangesChunk, ResetCause, Response, ScanStarted,
-    SlotState, Status, StatusFlags,
+    Distance, FaultFlags, FaultReport, GridChunk, InputValues, Mcu, ModuleState, MotorFlags,
+    MotorStatus, PowerFlags, PowerStatus, Quality, RangeSample, RangesChunk, ResetCause, Response,
+    ScanStarted, SlotState, SlotStates, Status, StatusFlags,
 };
 pub use status::{ErrorCode, FaultSource};
 pub use wire::BufferTooSmall;
 
 /// The protocol's version, reported in [`Status::protocol_version`]. Any change to the bytes on
 /// the wire bumps it, together with `docs/protocol.md`.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// The most payload bytes in one frame ([protocol §1.4](../../../docs/protocol.md#14-limits)).
 pub const MAX_PAYLOAD: usize = 64;

@@ -80,6 +80,10 @@ pub const SENSOR_COUNT: u8 = 32;
 pub const EEPROM_WRITE_MAX: usize = 32;
 /// The most bytes one `x` request reads.
 pub const EEPROM_READ_MAX: u8 = 64;
+/// Network banks in the EEPROM (`docs/eeprom.md` §2).
+pub const IMAGE_BANKS: u8 = 8;
+/// [`Request::CommitImage`] flag: an input may change its sensor model.
+pub const COMMIT_CHANGE_MODEL: u8 = 1;
 /// The key that `u` must carry, ASCII `EMR!` (protocol §3.12).
 pub const UNLOCK_KEY: [u8; 4] = *b"EMR!";
 
@@ -461,12 +465,17 @@ pub enum Request<'a> {
         /// 1 … [`EEPROM_WRITE_MAX`] bytes.
         data: &'a [u8],
     },
-    /// `l` + n + model: validate the uploaded image of input n and make it active.
+    /// `l` + bank + model + inputs + flags: check the image uploaded into `bank`'s inactive
+    /// copy and commit it for `inputs` ([protocol §3.12](../../../docs/protocol.md#312-eeprom-x-u-w-l)).
     CommitImage {
-        /// The input whose slot receives the image.
-        sensor: SensorId,
-        /// The sensor model id the host believes the image is for.
+        /// The network bank (0 … 7) whose inactive copy holds the upload.
+        bank: u8,
+        /// The sensor model id the image must be for.
         model: u8,
+        /// The inputs that use the bank from now on, bit n − 1 = input n.
+        inputs: u32,
+        /// Bit 0: allow an input that has a valid image of another model to change model.
+        flags: u8,
     },
     /// `p …`: power control.
     Power(PowerCommand),
@@ -553,7 +562,23 @@ impl<'a> Request<'a> {
                 Self::EepromWrite { address, data }
             }
             opcode::COMMIT_IMAGE => {
-                Self::CommitImage { sensor: sensor(&mut reader)?, model: reader.u8()? }
+                let at = reader.index();
+                let bank = reader.u8()?;
+                if bank >= IMAGE_BANKS {
+                    return Err(ErrorReply::bad_argument(at));
+                }
+                let model = reader.u8()?;
+                let at = reader.index();
+                let inputs = reader.u32()?;
+                if inputs == 0 {
+                    return Err(ErrorReply::bad_argument(at));
+                }
+                let at = reader.index();
+                let flags = reader.u8()?;
+                if flags & !COMMIT_CHANGE_MODEL != 0 {
+                    return Err(ErrorReply::bad_argument(at));
+                }
+                Self::CommitImage { bank, model, inputs, flags }
             }
             opcode::POWER => Self::Power(match reader.is_empty() {
                 true => PowerCommand::Query,
@@ -626,9 +651,11 @@ impl<'a> Request<'a> {
                 writer.u16(address)?;
                 writer.bytes(data)?;
             }
-            Self::CommitImage { sensor, model } => {
-                writer.u8(sensor.to_wire())?;
+            Self::CommitImage { bank, model, inputs, flags } => {
+                writer.u8(bank)?;
                 writer.u8(model)?;
+                writer.u32(inputs)?;
+                writer.u8(flags)?;
             }
             Self::Power(command) => match command {
                 PowerCommand::Query => {}

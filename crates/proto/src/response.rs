@@ -234,6 +234,37 @@ impl SlotState {
     }
 }
 
+/// The slot states of the 32 inputs, packed one nibble each as on the wire (input 1 in the low
+/// nibble of byte 0): 16 bytes instead of 32 enums.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct SlotStates(pub [u8; SENSOR_COUNT as usize / 2]);
+
+impl SlotStates {
+    /// Every slot empty.
+    pub const EMPTY: Self = Self([0; SENSOR_COUNT as usize / 2]);
+
+    /// The state of the input at zero-based `index` ([`SlotState::Empty`] past the end).
+    #[must_use]
+    pub fn get(&self, index: usize) -> SlotState {
+        let byte = self.0.get(index / 2).copied().unwrap_or(0);
+        SlotState::from_nibble(if index % 2 == 0 { byte } else { byte >> 4 })
+    }
+
+    /// Sets the state of the input at zero-based `index` (ignored past the end).
+    pub fn set(&mut self, index: usize, state: SlotState) {
+        if let Some(byte) = self.0.get_mut(index / 2) {
+            let nibble = state.to_nibble();
+            *byte =
+                if index % 2 == 0 { (*byte & 0xF0) | nibble } else { (*byte & 0x0F) | nibble << 4 };
+        }
+    }
+
+    /// The states of inputs 1 … 32 in order.
+    pub fn iter(&self) -> impl Iterator<Item = SlotState> + '_ {
+        (0..usize::from(SENSOR_COUNT)).map(|index| self.get(index))
+    }
+}
+
 /// The `s` response and the payload of the readiness event ([protocol §4.3](../../../docs/protocol.md#43-status-s)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Status {
@@ -253,8 +284,8 @@ pub struct Status {
     pub uptime_ms: u32,
     /// The last error code the module sent (0 for none).
     pub last_error: u8,
-    /// The network-image slot of each input, index 0 = input 1.
-    pub slots: [SlotState; SENSOR_COUNT as usize],
+    /// The network-image slot of each input.
+    pub slots: SlotStates,
 }
 
 impl Status {
@@ -270,11 +301,7 @@ impl Status {
         let flags = StatusFlags(reader.u8()?);
         let uptime_ms = reader.u32()?;
         let last_error = reader.u8()?;
-        let packed = reader.take::<{ SENSOR_COUNT as usize / 2 }>()?;
-        let slots = core::array::from_fn(|i| {
-            let byte = packed[i / 2];
-            SlotState::from_nibble(if i % 2 == 0 { byte } else { byte >> 4 })
-        });
+        let slots = SlotStates(reader.take::<{ SENSOR_COUNT as usize / 2 }>()?);
         Ok(Self {
             protocol_version,
             firmware_version,
@@ -297,12 +324,7 @@ impl Status {
         writer.u8(self.flags.0)?;
         writer.u32(self.uptime_ms)?;
         writer.u8(self.last_error)?;
-        for pair in self.slots.chunks(2) {
-            let low = pair.first().map_or(0, |s| s.to_nibble());
-            let high = pair.get(1).map_or(0, |s| s.to_nibble());
-            writer.u8(low | high << 4)?;
-        }
-        Ok(())
+        writer.bytes(&self.slots.0)
     }
 }
 
@@ -620,6 +642,54 @@ impl PowerStatus {
     pub const LEN: usize = 18;
 }
 
+/// 32 little-endian `u16` values, one per input (input 1 first), borrowed from the bytes that
+/// carry them: the payload of `y` and `d`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct InputValues<'a>(&'a [u8]);
+
+impl<'a> InputValues<'a> {
+    /// Wire length.
+    pub const LEN: usize = 2 * SENSOR_COUNT as usize;
+
+    /// The values in `bytes` (exactly [`InputValues::LEN`] of them).
+    ///
+    /// # Errors
+    /// [`ErrorCode::BadArgument`] (detail: the length) for another length.
+    pub fn new(bytes: &'a [u8]) -> Result<Self, ErrorReply> {
+        if bytes.len() == Self::LEN {
+            Ok(Self(bytes))
+        } else {
+            Err(ErrorReply::bad_argument(u8::try_from(bytes.len()).unwrap_or(u8::MAX)))
+        }
+    }
+
+    /// The values in exactly [`InputValues::LEN`] bytes.
+    #[must_use]
+    pub const fn from_array(bytes: &'a [u8; 2 * SENSOR_COUNT as usize]) -> Self {
+        Self(bytes)
+    }
+
+    /// The value of the input at zero-based `index` (0 past the end).
+    #[must_use]
+    pub fn get(&self, index: usize) -> u16 {
+        match self.0.get(index * 2..index * 2 + 2) {
+            Some(&[low, high]) => u16::from_le_bytes([low, high]),
+            _ => 0,
+        }
+    }
+
+    /// The values of inputs 1 … 32 in order.
+    pub fn iter(&self) -> impl Iterator<Item = u16> + 'a {
+        self.0.chunks_exact(2).map(|pair| u16::from_le_bytes([pair[0], pair[1]]))
+    }
+
+    /// The wire bytes.
+    #[must_use]
+    pub const fn as_bytes(&self) -> &'a [u8] {
+        self.0
+    }
+}
+
 /// A successful response's payload ([protocol §4](../../../docs/protocol.md#4-responses)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Response<'a> {
@@ -631,9 +701,9 @@ pub enum Response<'a> {
     /// `b`: a distance.
     Distance(Distance),
     /// `y`: raw readings of inputs 1–32 (`0xFFFF` = no converter for that input).
-    AllAdc([u16; SENSOR_COUNT as usize]),
+    AllAdc(InputValues<'a>),
     /// `d`: distances of inputs 1–32 in millimetres (0 = none).
-    AllDistances([u16; SENSOR_COUNT as usize]),
+    AllDistances(InputValues<'a>),
     /// `e`: the scan was accepted.
     ScanStarted(ScanStarted),
     /// `m`/`n`: the motor's state after the command.
@@ -678,8 +748,8 @@ impl<'a> Response<'a> {
                 raw: reader.u16()?,
                 quality: Quality(reader.u8()?),
             }),
-            opcode::ALL_ADC => Self::AllAdc(u16_array(&mut reader)?),
-            opcode::ALL_DISTANCES => Self::AllDistances(u16_array(&mut reader)?),
+            opcode::ALL_ADC => Self::AllAdc(InputValues::new(reader.rest())?),
+            opcode::ALL_DISTANCES => Self::AllDistances(InputValues::new(reader.rest())?),
             opcode::SCAN => Self::ScanStarted(ScanStarted {
                 points: reader.u16()?,
                 estimate_ms: reader.u32()?,
@@ -742,11 +812,7 @@ impl<'a> Response<'a> {
                 writer.u16(d.raw)?;
                 writer.u8(d.quality.0)?;
             }
-            Self::AllAdc(values) | Self::AllDistances(values) => {
-                for value in values {
-                    writer.u16(value)?;
-                }
-            }
+            Self::AllAdc(values) | Self::AllDistances(values) => writer.bytes(values.as_bytes())?,
             Self::ScanStarted(s) => {
                 writer.u16(s.points)?;
                 writer.u32(s.estimate_ms)?;
@@ -795,14 +861,6 @@ impl<'a> Response<'a> {
         }
         Ok(writer.len())
     }
-}
-
-fn u16_array(reader: &mut Reader<'_>) -> Result<[u16; SENSOR_COUNT as usize], ErrorReply> {
-    let mut values = [0u16; SENSOR_COUNT as usize];
-    for value in &mut values {
-        *value = reader.u16()?;
-    }
-    Ok(values)
 }
 
 fn scan_config(reader: &mut Reader<'_>) -> Result<ScanConfig, ErrorReply> {

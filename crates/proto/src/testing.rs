@@ -136,7 +136,13 @@ pub fn request() -> impl Strategy<Value = OwnedRequest> {
         (any::<u16>(), 1..=EEPROM_READ_MAX)
             .prop_map(|(address, len)| Request::EepromRead { address, len }),
         Just(Request::Unlock),
-        (sensor(), any::<u8>()).prop_map(|(sensor, model)| Request::CommitImage { sensor, model }),
+        (0..request::IMAGE_BANKS, any::<u8>(), 1..=u32::MAX, 0..=request::COMMIT_CHANGE_MODEL)
+            .prop_map(|(bank, model, inputs, flags)| Request::CommitImage {
+                bank,
+                model,
+                inputs,
+                flags
+            }),
         prop_oneof![
             Just(PowerCommand::Query),
             Just(PowerCommand::AllOff),
@@ -187,6 +193,13 @@ pub enum OwnedResponse {
     },
     /// `x`.
     EepromData(Vec<u8>),
+    /// `y` (`distances` false) or `d`.
+    Values {
+        /// `d` rather than `y`.
+        distances: bool,
+        /// 64 bytes.
+        bytes: Vec<u8>,
+    },
 }
 
 impl OwnedResponse {
@@ -215,6 +228,8 @@ impl OwnedResponse {
             Self::Ranges { .. } => op::RANGES,
             Self::Grid { .. } => op::GRID,
             Self::EepromData(_) => op::EEPROM_READ,
+            Self::Values { distances: false, .. } => op::ALL_ADC,
+            Self::Values { distances: true, .. } => op::ALL_DISTANCES,
         }
     }
 
@@ -228,6 +243,10 @@ impl OwnedResponse {
             ),
             Self::Grid { header, data } => Response::Grid(GridChunk { data, ..*header }),
             Self::EepromData(data) => Response::EepromData(data),
+            Self::Values { distances, bytes } => {
+                let values = InputValues::new(bytes).expect("the strategy makes 64 bytes");
+                if *distances { Response::AllDistances(values) } else { Response::AllAdc(values) }
+            }
         }
     }
 }
@@ -243,7 +262,7 @@ pub fn status() -> impl Strategy<Value = Status> {
         any::<u8>(),
         any::<u32>(),
         any::<u8>(),
-        proptest::array::uniform32(0..16u8),
+        any::<[u8; 16]>(),
     )
         .prop_map(
             |(
@@ -265,7 +284,7 @@ pub fn status() -> impl Strategy<Value = Status> {
                 flags: StatusFlags(flags),
                 uptime_ms,
                 last_error,
-                slots: slots.map(SlotState::from_nibble),
+                slots: SlotStates(slots),
             },
         )
 }
@@ -277,8 +296,6 @@ pub fn response() -> impl Strategy<Value = OwnedResponse> {
         (any::<u16>(), any::<u16>(), any::<u8>()).prop_map(|(distance_mm, raw, q)| {
             Response::Distance(Distance { distance_mm, raw, quality: Quality(q) })
         }),
-        proptest::array::uniform32(any::<u16>()).prop_map(Response::AllAdc),
-        proptest::array::uniform32(any::<u16>()).prop_map(Response::AllDistances),
         (any::<u16>(), any::<u32>(), any::<u32>()).prop_map(
             |(points, estimate_ms, seed_formula_ms)| {
                 Response::ScanStarted(ScanStarted { points, estimate_ms, seed_formula_ms })
@@ -338,6 +355,8 @@ pub fn response() -> impl Strategy<Value = OwnedResponse> {
                 data,
             }),
         1 => proptest::collection::vec(any::<u8>(), 0..=usize::from(EEPROM_READ_MAX)).prop_map(OwnedResponse::EepromData),
+        1 => (any::<bool>(), proptest::collection::vec(any::<u8>(), InputValues::LEN))
+            .prop_map(|(distances, bytes)| OwnedResponse::Values { distances, bytes }),
     ]
 }
 

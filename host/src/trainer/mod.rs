@@ -63,7 +63,7 @@ impl TrainedNetwork {
     /// # Errors
     /// [`emr_eeprom::image::EmitError`] if the network does not fit a bank copy.
     pub fn image(&self) -> Result<Vec<u8>, emr_eeprom::image::EmitError> {
-        let mut out = vec![0; self.header.buffer_len()];
+        let mut out = vec![0; self.header.buffer_len(&self.weights)];
         let len = self.header.emit(&self.weights, &mut out)?;
         out.truncate(len);
         Ok(out)
