@@ -22,11 +22,11 @@
 //! Per reading: the sine and cosine (see [`trig`](crate::trig)), then per axis one 16×16→32
 //! multiplication for the offset, one for the division by `l_r` (the reciprocal
 //! `⌊(2^16 − 1)/l_r⌋` is computed once, at construction), one 16-bit multiplication and a
-//! comparison to correct the quotient. No division, no `i64`, no float. About 1000 cycles on
-//! an ATmega328P (measured in the simulator; see the crate docs).
+//! comparison to correct the quotient. No division, no `i64`, no float. About 1150 cycles on
+//! an ATmega328P, sine and cosine included (measured in simavr; see the crate docs).
 
 use crate::error::GridError;
-use crate::trig::{BuiltinSineTable, SignedQ15, SineTable, mul_u16_wide, sin_cos};
+use crate::trig::{BuiltinSineTable, SignedQ15, SineTable, high_half, mul_u16_wide, sin_cos};
 
 /// The largest maximum range `l_mmax`, millimetres: the shifted positions `0 ..= 2·l_mmax`
 /// then fit a `u16`.
@@ -326,14 +326,15 @@ impl<T: SineTable> Rasteriser<T> {
         let offset_q15 = mul_u16_wide(direction.magnitude, range_mm);
         // ⌊(l_mmax·2^15 + P) / 2^15⌋ = l_mmax + ⌊P / 2^15⌋ and
         // ⌊(l_mmax·2^15 − P) / 2^15⌋ = l_mmax − ⌈P / 2^15⌉; then ⌊⌊x / 2^15⌋ / l_r⌋ = ⌊x / (l_r·2^15)⌋.
+        // With P < 2^30, ⌊x / 2^15⌋ for x < 2^31 is the high half of 2·x.
         let position_mm = if direction.negative {
-            // P + 2^15 − 1 < 2^31; ⌈P / 2^15⌉ ≤ l_m ≤ l_mmax, so the difference is ≥ 0.
-            let offset_mm = offset_q15.wrapping_add((1 << 15) - 1) >> 15;
-            self.max_range_mm.saturating_sub(u16::try_from(offset_mm).unwrap_or(u16::MAX))
+            // ⌈P / 2^15⌉ = ⌊(P + 2^15 − 1) / 2^15⌋ ≤ l_m ≤ l_mmax: the difference is ≥ 0.
+            let offset_mm = high_half(offset_q15.wrapping_add((1 << 15) - 1).wrapping_shl(1));
+            self.max_range_mm.wrapping_sub(offset_mm)
         } else {
             // ⌊P / 2^15⌋ ≤ l_m ≤ l_mmax: the sum is at most 2·l_mmax ≤ 65534.
-            let offset_mm = offset_q15 >> 15;
-            self.max_range_mm.saturating_add(u16::try_from(offset_mm).unwrap_or(u16::MAX))
+            let offset_mm = high_half(offset_q15.wrapping_shl(1));
+            self.max_range_mm.wrapping_add(offset_mm)
         };
         self.cell_of_position_floor(position_mm)
     }
@@ -348,8 +349,7 @@ impl<T: SineTable> Rasteriser<T> {
     /// remainder decides. Checked against an `i128` oracle in the tests.
     pub(crate) fn cell_of_position_floor(&self, position_mm: u16) -> u16 {
         // p < 2^16 and m < 2^16: the high half of the product is the estimate, at most p.
-        let product = mul_u16_wide(position_mm, self.cell_reciprocal);
-        let estimate = u16::try_from(product >> 16).unwrap_or(u16::MAX);
+        let estimate = high_half(mul_u16_wide(position_mm, self.cell_reciprocal));
         // estimate · l_r ≤ p: neither the product nor the difference wraps.
         let remainder = position_mm.wrapping_sub(estimate.wrapping_mul(self.cell_mm));
         let quotient =

@@ -1,4 +1,5 @@
-//! Streaming: any byte range of a packed grid, computed from the readings alone.
+//! Streaming: any byte range of a packed grid, computed from the readings alone; see
+//! [`Rasteriser::stream`].
 //!
 //! A firmware that keeps the scan's readings (4 bytes each; ~100 for a 180° scan) can answer a
 //! grid request (protocol §3.8: up to 48 bytes from an offset) without holding the grid:
@@ -7,20 +8,6 @@
 //! works because a grid does not depend on the order of its readings (see the
 //! [merge rule](crate::grid)).
 //!
-//! # Cost per chunk
-//!
-//! Every reading first passes a cheap test (its half-plane and range against the chunk's rows,
-//! one multiplication, no sine) that skips it when its beam cannot reach the chunk; then:
-//!
-//! - 1-bit grid: O(samples). A reading costs one [`Rasteriser::cell_of`] and a compare.
-//! - 2-bit grid: O(samples · rows), `rows` the rows the chunk touches (for `c` chunk bytes at
-//!   most `⌈4c / W⌉ + 1`: 4 for 48 bytes of a 64-wide grid, 2 for a 255-wide one). A reading
-//!   costs its end cell, and per touched row the closed form of its Bresenham line (at most
-//!   two 16-bit divisions) plus one masked update per byte of its run inside the chunk. The
-//!   beam is never walked.
-//!
-//! Nothing is allocated and nothing is kept between chunks.
-
 use crate::grid::{CellState, raise};
 use crate::raster::{GridKind, Rasteriser, Sample};
 use crate::trig::{SineTable, mul_u16_wide, normalise_turn};
@@ -33,8 +20,25 @@ impl<T: SineTable> Rasteriser<T> {
     ///
     /// The readings are read once per call, in any order; a 1-bit grid marks them as
     /// [`OccupancyGrid::insert`](crate::OccupancyGrid::insert) does, a 2-bit grid as
-    /// [`TernaryGrid::insert`](crate::TernaryGrid::insert). See the [module docs](self) for
-    /// the cost.
+    /// [`TernaryGrid::insert`](crate::TernaryGrid::insert). Nothing is allocated and nothing is
+    /// kept between calls.
+    ///
+    /// # Cost per chunk
+    ///
+    /// Every reading first passes a cheap test (its half-plane and range against the chunk's
+    /// rows, one multiplication, no sine) that skips it when its beam cannot reach the chunk;
+    /// then:
+    ///
+    /// - 1-bit grid: O(samples). A reading costs one [`Rasteriser::cell_of`] and a compare.
+    /// - 2-bit grid: O(samples · rows), `rows` the rows the chunk touches (for `c` chunk bytes at
+    ///   most `⌈4c / W⌉ + 1`: 4 for 48 bytes of a 64-wide grid, 2 for a 255-wide one). A reading
+    ///   costs its end cell, and per touched row the closed form of its Bresenham line (at most
+    ///   two 16-bit divisions) plus one masked update per byte of its run inside the chunk. The
+    ///   beam is never walked.
+    ///
+    /// Measured on an ATmega328P with 101 readings and the 64 × 64 map (see the crate docs):
+    /// 133 000 cycles for a 1-bit chunk of 48 bytes around the origin row; for 2 bits, 460 000
+    /// for the worst chunk and 3.4 million for all 22 (the in-memory grid takes 0.5 million).
     ///
     /// # Units
     ///

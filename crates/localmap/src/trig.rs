@@ -284,6 +284,12 @@ pub(crate) fn mul_u16_wide(a: u16, b: u16) -> u32 {
     (u32::from(high) << 16).wrapping_add(middle << 8).wrapping_add(u32::from(low))
 }
 
+/// `⌊value / 2^16⌋`: the high half, by taking bytes (no shift, no check).
+pub(crate) fn high_half(value: u32) -> u16 {
+    let [_, _, third, fourth] = value.to_le_bytes();
+    u16::from_le_bytes([third, fourth])
+}
+
 /// `⌊value / 50⌋` by a multiplication and a shift.
 ///
 /// # Rounding
@@ -292,9 +298,8 @@ pub(crate) fn mul_u16_wide(a: u16, b: u16) -> u32 {
 /// product overshoots `value / 50` by less than `1/50` (the smallest step of its fractional part)
 /// while `6 · value < 2^18`. Checked for every such value in the tests.
 pub(crate) fn div50_floor(value: u16) -> u16 {
-    // value · 5243 < 2^16 · 2^13 = 2^29; the high half shifted by two more is below 2^11.
-    let high = mul_u16_wide(value, 5243) >> 16;
-    u16::try_from(high).unwrap_or(u16::MAX) >> 2
+    // ⌊value · 5243 / 2^18⌋: the high half of the product, shifted by two more.
+    high_half(mul_u16_wide(value, 5243)) >> 2
 }
 
 /// The sine at table index `index` plus `fraction` hundredths of a degree, `fraction < 50`,
