@@ -24,6 +24,14 @@
 //! exactly the start-stop interval, monotone ramps) are listed in [`planner`] and checked by
 //! the property tests in `tests/`.
 //!
+//! # Firmware use
+//!
+//! In the timer's compare interrupt: output the step fetched last time (its direction first),
+//! then call [`Planner::next_interval`] and add its interval to the compare register; on
+//! `None`, stop the timer. The planner's cost then only has to stay below the shortest
+//! interval. Commands change the plan the interrupt walks, so run them in a critical section;
+//! compute [`Planner::try_speed_limit`] (the slow part of a speed change) before entering it.
+//!
 //! # Numbers
 //!
 //! - **RAM**: a [`Planner`] with the default 12 support points is 119 bytes on AVR (120 on a

@@ -21,6 +21,10 @@ pub enum Profile {
     /// `n = n_0 − (n_0 − n_s)·e^{−t/τ}` (seed §6.6.4 b): strong acceleration at low speed where
     /// the motor has torque, gentle near `n_0`. The ramp is cut at `t = 5τ` (99.3 % of the
     /// way), where the last support point joins the cruise rate without a jump.
+    ///
+    /// The seed prints its acceleration formula as `(n_0 − n_s)·e^{−(t_br − t)/τ} + n_s`, a
+    /// curve that is steepest at its end; its text (acceleration falling with the torque at
+    /// high speed, an RC charge curve) describes the curve used here.
     Exponential {
         /// The time constant τ, in milliseconds.
         tau_ms: u16,
