@@ -99,6 +99,9 @@ pub struct OccupancyGrid {
     width: usize,
     height: usize,
     log_odds: Vec<f32>,
+    /// Per cell: the sums of the hit points' offsets from the cell's lower-left corner
+    /// (metres) and the number of hits, for [`OccupancyGrid::hit_mean`].
+    hits: Vec<[f32; 3]>,
     scratch: Vec<(usize, bool)>,
 }
 
@@ -130,6 +133,7 @@ impl OccupancyGrid {
             width: 0,
             height: 0,
             log_odds: Vec::new(),
+            hits: Vec::new(),
             scratch: Vec::new(),
         })
     }
@@ -190,6 +194,23 @@ impl OccupancyGrid {
         state_of(f64::from(self.log_odds(cell)))
     }
 
+    /// The mean of the beam end points that fell into a cell, world frame (its centre if
+    /// none did). Walls rarely run through cell centres: the matcher uses these points to
+    /// place a wall inside its cell to better than the cell size.
+    #[must_use]
+    pub fn hit_mean(&self, cell: (i64, i64)) -> Point2<f64> {
+        match self.index(cell).map(|k| self.hits[k]) {
+            Some([sx, sy, n]) if n > 0.0 => {
+                let c = self.params.cell_m;
+                Point2::new(
+                    cell.0 as f64 * c + f64::from(sx / n),
+                    cell.1 as f64 * c + f64::from(sy / n),
+                )
+            }
+            _ => self.cell_center(cell),
+        }
+    }
+
     /// Whether any beam has touched the cell.
     #[must_use]
     pub fn is_observed(&self, cell: (i64, i64)) -> bool {
@@ -241,17 +262,20 @@ impl OccupancyGrid {
             return false;
         };
         let mut cells = vec![0.0f32; width * height];
+        let mut hits = vec![[0.0f32; 3]; width * height];
         for j in 0..self.height {
             let target_j = usize::try_from(self.min_cell.1 - new_low.1).unwrap_or(0) + j;
             let target_i = usize::try_from(self.min_cell.0 - new_low.0).unwrap_or(0);
             let from = j * self.width;
             let to = target_j * width + target_i;
             cells[to..to + self.width].copy_from_slice(&self.log_odds[from..from + self.width]);
+            hits[to..to + self.width].copy_from_slice(&self.hits[from..from + self.width]);
         }
         self.min_cell = new_low;
         self.width = width;
         self.height = height;
         self.log_odds = cells;
+        self.hits = hits;
         true
     }
 
@@ -292,6 +316,13 @@ impl OccupancyGrid {
         let from = (origin.x / c, origin.y / c);
         for &(end, is_hit) in &ends {
             let end_cell = self.cell_of(end);
+            if is_hit && let Some(k) = self.index(end_cell) {
+                let corner = (end_cell.0 as f64 * c, end_cell.1 as f64 * c);
+                let sums = &mut self.hits[k];
+                sums[0] += (end.x - corner.0) as f32;
+                sums[1] += (end.y - corner.1) as f32;
+                sums[2] += 1.0;
+            }
             traverse_cells(from, (end.x / c, end.y / c), |cell| {
                 if let Some(k) = self.index(cell) {
                     updates.push((k, is_hit && cell == end_cell));

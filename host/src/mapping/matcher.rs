@@ -37,9 +37,11 @@ use super::pose::{Pose, pose, to_xy_yaw, wrap_angle};
 /// Parameters of [`match_scan`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MatcherParams {
-    /// Half-width of the translation window around the predicted pose, metres.
+    /// Largest half-width of the translation window around the predicted pose, metres (the
+    /// window is three prior σ, at least 0.1 m unless this is smaller).
     pub window_m: f64,
-    /// Half-width of the heading window, radians.
+    /// Largest half-width of the heading window, radians (three prior σ, at least 0.1 rad
+    /// unless this is smaller).
     pub window_rad: f64,
     /// Sampling step of the likelihood field and of the translation search, metres.
     pub field_resolution_m: f64,
@@ -57,21 +59,25 @@ pub struct MatcherParams {
     pub candidates: usize,
     /// Log-odds above which a map cell counts as a wall for the field.
     pub occupied_log_odds: f32,
+    /// Least fraction of the end points that must fall into explored space at the predicted
+    /// pose for the scan to be matched.
+    pub min_overlap: f64,
 }
 
 impl Default for MatcherParams {
     fn default() -> Self {
         Self {
-            window_m: 0.25,
-            window_rad: 0.20,
+            window_m: 0.4,
+            window_rad: 0.4,
             field_resolution_m: 0.025,
             sigma_coarse_m: 0.06,
             sigma_fine_m: 0.03,
-            prior_weight: 0.02,
+            prior_weight: 0.1,
             min_points: 8,
             min_score: 0.25,
             candidates: 4,
             occupied_log_odds: 0.0,
+            min_overlap: 0.3,
         }
     }
 }
@@ -108,6 +114,26 @@ struct Field {
     values: Vec<f32>,
 }
 
+/// Which samples of a field lie in known space: 1 where the map cell under the sample, or
+/// one of its 8 neighbours, has any evidence; 0 in unexplored space.
+fn known_mask(grid: &OccupancyGrid, field: &Field) -> Vec<f32> {
+    let mut mask = vec![0.0f32; field.width * field.height];
+    for y in 0..field.height {
+        for x in 0..field.width {
+            let world = Point2::new(
+                field.low.0 + x as f64 * field.resolution,
+                field.low.1 + y as f64 * field.resolution,
+            );
+            let (i, j) = grid.cell_of(world);
+            let known = (-1..=1).any(|dj| (-1..=1).any(|di| grid.is_observed((i + di, j + dj))));
+            if known {
+                mask[y * field.width + x] = 1.0;
+            }
+        }
+    }
+    mask
+}
+
 impl Field {
     /// The field over the box `low..high` (world, metres) from the grid's wall cells.
     fn build(
@@ -139,7 +165,7 @@ impl Field {
                     continue;
                 }
                 walls += 1;
-                let center = grid.cell_center((i, j));
+                let center = grid.hit_mean((i, j));
                 let si = ((center.x - low.0) / resolution).round() as i64;
                 let sj = ((center.y - low.1) / resolution).round() as i64;
                 for dj in -radius..=radius {
@@ -217,6 +243,12 @@ pub fn match_scan(
     if !valid || points.len() < params.min_points.max(1) {
         return rejected;
     }
+    // The window covers three prior σ, within the configured limits.
+    let params = &MatcherParams {
+        window_m: (3.0 * prior.xy_m).clamp(params.window_m.min(0.1), params.window_m),
+        window_rad: (3.0 * prior.yaw_rad).clamp(params.window_rad.min(0.1), params.window_rad),
+        ..*params
+    };
     let [px, py, pyaw] = to_xy_yaw(predicted);
     let reach_m = points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
     if !reach_m.is_finite() {
@@ -235,7 +267,29 @@ pub fn match_scan(
     else {
         return rejected;
     };
+    let known = known_mask(grid, &coarse);
     let n = points.len() as f64;
+    let known_at = |candidate: &Pose| {
+        let mut count = 0.0;
+        for p in points {
+            let world = candidate * p;
+            let x = ((world.x - coarse.low.0) / resolution).round() as i64;
+            let y = ((world.y - coarse.low.1) / resolution).round() as i64;
+            if x >= 0 && y >= 0 && x < coarse.width as i64 && y < coarse.height as i64 {
+                count += f64::from(known[y as usize * coarse.width + x as usize]);
+            }
+        }
+        count
+    };
+    // End points in unexplored space say nothing about the pose. Too few in known space at
+    // the prediction: no match. Otherwise the score is the mean over the points in known
+    // space, but never over fewer than there are at the prediction, so that a candidate
+    // gains nothing by moving points out of the map.
+    let known_predicted = known_at(predicted);
+    if known_predicted < (params.min_overlap * n).max(params.min_points as f64) {
+        return rejected;
+    }
+    let floor = known_predicted.max(1.0);
     let penalty = |dx: f64, dy: f64, dyaw: f64| {
         let m2 = (dx * dx + dy * dy) / (prior.xy_m * prior.xy_m)
             + (dyaw * dyaw) / (prior.yaw_rad * prior.yaw_rad);
@@ -246,10 +300,12 @@ pub fn match_scan(
     let yaw_step = (resolution / reach_m.max(resolution)).min(params.window_rad.max(1e-3));
     let yaw_steps = (params.window_rad / yaw_step).ceil() as i64;
     let shift_steps = (params.window_m / resolution).round() as i64;
+    let side = 2 * shift_steps + 1;
+    let cells = usize::try_from(side * side).unwrap_or(1);
     let mut candidates: Vec<(f64, f64, f64, f64)> = Vec::new(); // (score, dx, dy, dyaw)
     let mut rotated: Vec<(i64, i64)> = Vec::with_capacity(points.len());
-    let mut sums = vec![0.0f32; usize::try_from((2 * shift_steps + 1).pow(2)).unwrap_or(1)];
-    let side = 2 * shift_steps + 1;
+    let mut sums = vec![0.0f32; cells];
+    let mut counts = vec![0.0f32; cells];
     for a in -yaw_steps..=yaw_steps {
         let dyaw = a as f64 * yaw_step;
         let (sin, cos) = (pyaw + dyaw).sin_cos();
@@ -263,6 +319,7 @@ pub fn match_scan(
             ));
         }
         sums.iter_mut().for_each(|s| *s = 0.0);
+        counts.iter_mut().for_each(|s| *s = 0.0);
         for &(x, y) in &rotated {
             for sy in -shift_steps..=shift_steps {
                 let row = ((sy + shift_steps) * side) as usize;
@@ -276,7 +333,10 @@ pub fn match_scan(
                     if xx < 0 || xx >= coarse.width as i64 {
                         continue;
                     }
-                    sums[row + (sx + shift_steps) as usize] += coarse.values[base + xx as usize];
+                    let k = base + xx as usize;
+                    let slot = row + (sx + shift_steps) as usize;
+                    sums[slot] += coarse.values[k];
+                    counts[slot] += known[k];
                 }
             }
         }
@@ -284,17 +344,33 @@ pub fn match_scan(
             for sx in -shift_steps..=shift_steps {
                 let k = ((sy + shift_steps) * side + sx + shift_steps) as usize;
                 let (dx, dy) = (sx as f64 * resolution, sy as f64 * resolution);
-                let score = f64::from(sums[k]) / n - penalty(dx, dy, dyaw);
+                let score = f64::from(sums[k]) / f64::from(counts[k]).max(floor)
+                    - penalty(dx, dy, dyaw);
                 insert_candidate(&mut candidates, (score, dx, dy, dyaw), params, resolution, yaw_step);
             }
         }
     }
 
-    // Refinement of each candidate on the narrow field.
+    // Refinement of each candidate on the narrow field, within the search window.
     let fine_score = |dx: f64, dy: f64, dyaw: f64| {
+        if dx.abs() > params.window_m + resolution
+            || dy.abs() > params.window_m + resolution
+            || dyaw.abs() > params.window_rad + yaw_step
+        {
+            return f64::NEG_INFINITY;
+        }
         let candidate = pose(px + dx, py + dy, pyaw + dyaw);
-        let sum: f64 = points.iter().map(|p| fine.bilinear(candidate * p)).sum();
-        sum / n - penalty(dx, dy, dyaw)
+        let (mut sum, mut count) = (0.0, 0.0);
+        for p in points {
+            let world = candidate * p;
+            let x = ((world.x - fine.low.0) / resolution).round() as i64;
+            let y = ((world.y - fine.low.1) / resolution).round() as i64;
+            if x >= 0 && y >= 0 && x < fine.width as i64 && y < fine.height as i64 {
+                count += f64::from(known[y as usize * fine.width + x as usize]);
+            }
+            sum += fine.bilinear(world);
+        }
+        sum / f64::max(count, floor) - penalty(dx, dy, dyaw)
     };
     let mut best: Option<(f64, f64, f64, f64)> = None;
     for &(_, dx, dy, dyaw) in &candidates {

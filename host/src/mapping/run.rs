@@ -61,6 +61,20 @@ impl Default for PriorModel {
 }
 
 impl PriorModel {
+    /// The prior for an odometry with the noise of a tour: the heading σ of its two turns
+    /// added up, and the position σ of the distance and of the sideways error a turn error
+    /// makes.
+    #[must_use]
+    pub fn from_noise(noise: &super::tour::OdometryNoise) -> Self {
+        Self {
+            xy_base_m: 0.02,
+            xy_per_m: noise.sigma_m_per_m + 2.0 * noise.sigma_rad_per_m + noise.sigma_rad_per_rad,
+            yaw_base_rad: 0.02,
+            yaw_per_rad: 2.0 * noise.sigma_rad_per_rad,
+            yaw_per_m: 2.0 * noise.sigma_rad_per_m,
+        }
+    }
+
     /// The prior σ of an increment.
     #[must_use]
     pub fn sigma(&self, increment: &Pose) -> PriorSigma {
@@ -86,6 +100,11 @@ pub struct MapperParams {
     pub max_range_m: f64,
     /// Whether to match scans (`false`: insert at the odometry poses).
     pub correct: bool,
+    /// Scans are matched against a map of the last this many scans only (0: the whole map).
+    /// Without loop closure, the drift of a long run leaves the map of a place visited long
+    /// ago out of line with the current poses; matching against it would pull the scan
+    /// towards the misplaced walls.
+    pub match_recent_scans: usize,
 }
 
 impl Default for MapperParams {
@@ -96,6 +115,7 @@ impl Default for MapperParams {
             prior: PriorModel::default(),
             max_range_m: 1.5,
             correct: true,
+            match_recent_scans: 10,
         }
     }
 }
@@ -108,6 +128,7 @@ pub struct Mapper {
     odometry: Vec<Pose>,
     corrected: Vec<Pose>,
     matches: Vec<Option<MatchOutcome>>,
+    recent: std::collections::VecDeque<(Pose, Vec<Beam>)>,
 }
 
 impl Mapper {
@@ -123,6 +144,7 @@ impl Mapper {
             odometry: Vec::new(),
             corrected: Vec::new(),
             matches: Vec::new(),
+            recent: std::collections::VecDeque::new(),
         })
     }
 
@@ -154,14 +176,34 @@ impl Mapper {
         };
         let outcome = (self.params.correct && !self.corrected.is_empty()).then(|| {
             let points = end_points(beams, self.params.max_range_m);
-            match_scan(&self.grid, &points, &predicted, sigma, &self.params.matcher)
+            let recent_map = self.recent_map();
+            let reference = recent_map.as_ref().unwrap_or(&self.grid);
+            match_scan(reference, &points, &predicted, sigma, &self.params.matcher)
         });
         let corrected = outcome.map_or(predicted, |o| o.pose);
         self.grid.insert_scan(&corrected, beams, self.params.max_range_m);
+        if self.params.match_recent_scans > 0 {
+            if self.recent.len() == self.params.match_recent_scans {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((corrected, beams.to_vec()));
+        }
         self.odometry.push(*odometry);
         self.corrected.push(corrected);
         self.matches.push(outcome);
         corrected
+    }
+
+    /// The map of the recent scans, when matching uses one and the whole map has more.
+    fn recent_map(&self) -> Option<OccupancyGrid> {
+        if self.params.match_recent_scans == 0 || self.recent.len() >= self.corrected.len() {
+            return None;
+        }
+        let mut grid = OccupancyGrid::new(self.params.grid).ok()?;
+        for (at, beams) in &self.recent {
+            grid.insert_scan(at, beams, self.params.max_range_m);
+        }
+        Some(grid)
     }
 
     /// The map.

@@ -156,7 +156,7 @@ impl Tour {
             stops.push(pose(*s.x.get_ref(), *s.y.get_ref(), s.yaw_deg.get_ref().to_radians()));
         }
         if stops.is_empty() {
-            return Err(error(text.len(), "a tour needs at least one [[stop]]".into()));
+            return Err(error(0, "a tour needs at least one [[stop]]".into()));
         }
         Ok(Self { stops, odometry, compass_sigma_rad, seed: raw.seed.unwrap_or(1) })
     }
