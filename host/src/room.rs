@@ -678,8 +678,9 @@ impl RawShape {
         }
         let vertices = match (&self.points, &self.center, &self.size) {
             (Some(points), None, None) => {
-                let vertices =
-                    close_vertices(points.get_ref().iter().map(|&[x, y]| Point2::new(x, y)).collect());
+                let vertices = close_vertices(
+                    points.get_ref().iter().map(|&[x, y]| Point2::new(x, y)).collect(),
+                );
                 if vertices.len() < 3 {
                     return Err(at(points)(ShapeError::TooFewVertices { count: vertices.len() }));
                 }
@@ -713,14 +714,16 @@ impl RawShape {
                         given: list.get_ref().len(),
                     }));
                 }
-                list.get_ref()
-                    .iter()
-                    .map(|r| r.get_ref().value().map_err(at(r)))
-                    .collect::<Result<Vec<_>, _>>()?
+                list.get_ref().iter().map(|r| r.get_ref().value().map_err(at(r))).collect::<Result<
+                    Vec<_>,
+                    _,
+                >>(
+                )?
             }
             None => vec![uniform; vertices.len()],
         };
-        let shape = Shape { name: self.name.unwrap_or(default_name), kind, vertices, edge_reflectance };
+        let shape =
+            Shape { name: self.name.unwrap_or(default_name), kind, vertices, edge_reflectance };
         let geometry_at = self.points.as_ref().map(|p| p.span().start);
         shape.check().map_err(|e| (geometry_at, RoomErrorKind::Shape(e)))?;
         Ok(shape)

@@ -1,10 +1,13 @@
 //! CARMEN logs: the Intel data set clipped to the IR window, and malformed input.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used, clippy::panic)]
+
 use std::path::Path;
 
+use emr_host::mapping::MapperParams;
 use emr_host::mapping::carmen::{CarmenError, parse_bytes, parse_text, read_file};
 use emr_host::mapping::run::{ClipWindow, map_carmen};
-use emr_host::mapping::MapperParams;
 use proptest::prelude::*;
 
 fn intel() -> Vec<emr_host::mapping::carmen::CarmenScan> {

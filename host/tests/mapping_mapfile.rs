@@ -1,5 +1,8 @@
 //! map_server output: PGM/YAML round trip cell by cell, and the files of a run.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used, clippy::panic)]
+
 use emr_host::mapping::grid::CellState;
 use emr_host::mapping::mapfile::{MapFileError, MapImage};
 use emr_host::mapping::run::{ClipWindow, map_tour};
@@ -34,7 +37,9 @@ fn map_should_round_trip_cell_by_cell() {
         params.grid.cell_m = cell_m;
         let room = Room::default();
         let tour = Tour {
-            stops: (0..6).map(|k| pose(1.3 + 0.05 * f64::from(k), 1.0, 0.3 * f64::from(k))).collect(),
+            stops: (0..6)
+                .map(|k| pose(1.3 + 0.05 * f64::from(k), 1.0, 0.3 * f64::from(k)))
+                .collect(),
             odometry: Default::default(),
             compass_sigma_rad: None,
             seed: 1,
@@ -69,7 +74,14 @@ fn yaml_and_pgm_should_hold_the_map_server_conventions() {
     let run = small_run();
     let image = MapImage::from_grid(run.mapper.grid(), "map.pgm");
     let yaml = image.yaml();
-    for line in ["image: map.pgm", "negate: 0", "occupied_thresh: 0.65", "free_thresh: 0.196", "mode: trinary", "resolution: 0.05"] {
+    for line in [
+        "image: map.pgm",
+        "negate: 0",
+        "occupied_thresh: 0.65",
+        "free_thresh: 0.196",
+        "mode: trinary",
+        "resolution: 0.05",
+    ] {
         assert!(yaml.contains(line), "{line} in {yaml}");
     }
     assert!(image.pixels.iter().all(|&p| p == 0 || p == 205 || p == 254));
@@ -86,7 +98,13 @@ fn outputs_should_be_written() {
     }
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
-    for key in ["mean_pos_error_odometry_m", "mean_pos_error_corrected_m", "wall_cell_precision", "wall_cell_recall", "poses"] {
+    for key in [
+        "mean_pos_error_odometry_m",
+        "mean_pos_error_corrected_m",
+        "wall_cell_precision",
+        "wall_cell_recall",
+        "poses",
+    ] {
         assert!(report.get(key).is_some(), "{key}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
@@ -95,12 +113,14 @@ fn outputs_should_be_written() {
 #[test]
 fn malformed_yaml_should_name_the_line() {
     let dir = scratch_dir("badyaml");
-    std::fs::write(dir.join("m.yaml"), "image: m.pgm\nresolution: fine\norigin: [0, 0, 0]\n").unwrap();
+    std::fs::write(dir.join("m.yaml"), "image: m.pgm\nresolution: fine\norigin: [0, 0, 0]\n")
+        .unwrap();
     match MapImage::read(&dir.join("m.yaml")) {
         Err(MapFileError::Yaml { line, .. }) => assert_eq!(line, 2),
         other => panic!("{other:?}"),
     }
-    std::fs::write(dir.join("m.yaml"), "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n").unwrap();
+    std::fs::write(dir.join("m.yaml"), "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
+        .unwrap();
     std::fs::write(dir.join("m.pgm"), b"P5\n4 4\n255\n\x00\x00").unwrap();
     assert!(matches!(MapImage::read(&dir.join("m.yaml")), Err(MapFileError::Pgm { .. })));
     std::fs::remove_dir_all(&dir).unwrap();

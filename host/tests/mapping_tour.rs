@@ -1,5 +1,8 @@
 //! Drift correction on simulated tours of the default room, and the tour file format.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used, clippy::panic)]
+
 use std::path::Path;
 
 use emr_host::mapping::run::{ClipWindow, Report, map_tour};
@@ -116,7 +119,8 @@ fn tour_errors_should_name_the_line() {
     let (line, message) = tour_error("seed = 1\n[[stop]]\nx = 1\ny = 2\nyaw = 0\n");
     assert_eq!(line, 5, "{message}");
     assert!(message.contains("unknown field"), "{message}");
-    let (line, message) = tour_error("[odometry]\nsigma_m_per_m = -0.1\n[[stop]]\nx = 1\ny = 2\nyaw_deg = 0\n");
+    let (line, message) =
+        tour_error("[odometry]\nsigma_m_per_m = -0.1\n[[stop]]\nx = 1\ny = 2\nyaw_deg = 0\n");
     assert_eq!(line, 2, "{message}");
     let (line, _) = tour_error("[[stop]]\nx = 1\ny = \"north\"\nyaw_deg = 0\n");
     assert_eq!(line, 3);

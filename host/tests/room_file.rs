@@ -1,5 +1,8 @@
 //! Room files, the built-in room, ray casting and the ground truth of walls.
 
+// Reason: in the test helpers too, a failed unwrap is a failed test, with its location.
+#![allow(clippy::unwrap_used, clippy::panic)]
+
 use std::path::Path;
 
 use emr_host::room::{GRAY, Room, RoomErrorKind, ShapeError, ShapeKind, WHITE};
@@ -92,22 +95,29 @@ fn room_errors_should_name_the_line() {
     // Reflectance outside 0–1, and an unknown name.
     let (line, _, kind) = error_of(&format!("{WALL}reflectance = 1.5\n"));
     assert_eq!((line, kind), (3, RoomErrorKind::Shape(ShapeError::ReflectanceOutOfRange(1.5))));
-    let (line, _, kind) = error_of(&format!("{WALL}edge_reflectance = [\"white\", \"pink\", 0.5, 0.2]\n"));
+    let (line, _, kind) =
+        error_of(&format!("{WALL}edge_reflectance = [\"white\", \"pink\", 0.5, 0.2]\n"));
     assert_eq!(line, 3);
     assert_eq!(kind, RoomErrorKind::Shape(ShapeError::UnknownReflectance("pink".into())));
     let (line, _, kind) = error_of(&format!("{WALL}edge_reflectance = [\"white\"]\n"));
-    assert_eq!((line, kind), (3, RoomErrorKind::Shape(ShapeError::EdgeCount { edges: 4, given: 1 })));
+    assert_eq!(
+        (line, kind),
+        (3, RoomErrorKind::Shape(ShapeError::EdgeCount { edges: 4, given: 1 }))
+    );
     // Unclosed polygons.
     let (line, _, kind) = error_of(&format!("{WALL}closed = false\n"));
     assert_eq!((line, kind), (3, RoomErrorKind::Shape(ShapeError::Unclosed)));
     let (line, _, kind) = error_of("name = \"x\"\n\n[[box]]\npoints = [[0, 0], [1, 0], [0, 0]]\n");
     assert_eq!((line, kind), (4, RoomErrorKind::Shape(ShapeError::TooFewVertices { count: 2 })));
     // A bow tie.
-    let (line, _, kind) = error_of("[[box]]\nreflectance = \"gray\"\npoints = [[0, 0], [1, 1], [1, 0], [0, 1]]\n");
+    let (line, _, kind) =
+        error_of("[[box]]\nreflectance = \"gray\"\npoints = [[0, 0], [1, 1], [1, 0], [0, 1]]\n");
     assert_eq!(line, 3);
     assert!(matches!(kind, RoomErrorKind::Shape(ShapeError::SelfIntersection { .. })), "{kind}");
     // Both geometries, syntax errors, wrong types, an empty room.
-    let (line, _, _) = error_of(&format!("{WALL}\n[[box]]\npoints = [[0, 0], [1, 0], [1, 1]]\ncenter = [1, 1]\nsize = [1, 1]\n"));
+    let (line, _, _) = error_of(&format!(
+        "{WALL}\n[[box]]\npoints = [[0, 0], [1, 0], [1, 1]]\ncenter = [1, 1]\nsize = [1, 1]\n"
+    ));
     assert_eq!(line, 4);
     let (line, _, _) = error_of(&format!("{WALL}\n[[box]\n"));
     assert_eq!(line, 4);
@@ -116,14 +126,17 @@ fn room_errors_should_name_the_line() {
     let (line, _, kind) = error_of("name = \"empty\"\n");
     assert_eq!((line, kind), (1, RoomErrorKind::Shape(ShapeError::NoShapes)));
     // And the message carries the position.
-    let message = Room::from_toml_str(&format!("{WALL}reflectance = -1\n")).unwrap_err().to_string();
+    let message =
+        Room::from_toml_str(&format!("{WALL}reflectance = -1\n")).unwrap_err().to_string();
     assert!(message.starts_with("line 3, column 15:"), "{message}");
 }
 
 #[test]
 fn closing_vertex_should_be_optional() {
     let open = Room::from_toml_str(WALL).unwrap();
-    let closed = Room::from_toml_str("[[wall]]\npoints = [[0, 0], [2, 0], [2, 2], [0, 2], [0, 0]]\n").unwrap();
+    let closed =
+        Room::from_toml_str("[[wall]]\npoints = [[0, 0], [2, 0], [2, 2], [0, 2], [0, 0]]\n")
+            .unwrap();
     assert_eq!(open.shapes()[0].vertices, closed.shapes()[0].vertices);
     assert_eq!(open.shapes()[0].kind, ShapeKind::Wall);
 }

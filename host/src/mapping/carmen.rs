@@ -190,7 +190,9 @@ pub fn parse_text(bytes: &[u8]) -> Result<Vec<CarmenScan>, CarmenError> {
                     let r = field.parse::<f64>().ok().filter(|r| r.is_finite() && *r >= 0.0);
                     ranges_m.push(r.ok_or_else(|| CarmenError::Line {
                         line,
-                        message: format!("FLASER range {i} is not a non-negative number: {field:?}"),
+                        message: format!(
+                            "FLASER range {i} is not a non-negative number: {field:?}"
+                        ),
                     })?);
                 }
                 let names = ["x", "y", "theta", "odom_x", "odom_y", "odom_theta"];

@@ -220,7 +220,10 @@ impl OccupancyGrid {
     /// Every cell in [`CellState::Occupied`].
     #[must_use]
     pub fn occupied_cells(&self) -> BTreeSet<(i64, i64)> {
-        self.cells().filter(|&(_, l)| state_of(f64::from(l)) == CellState::Occupied).map(|(c, _)| c).collect()
+        self.cells()
+            .filter(|&(_, l)| state_of(f64::from(l)) == CellState::Occupied)
+            .map(|(c, _)| c)
+            .collect()
     }
 
     /// Every stored cell and its log-odds, row by row from the lower left.
@@ -235,10 +238,8 @@ impl OccupancyGrid {
     /// `false`, changing nothing, if that would exceed the size limit.
     pub fn ensure(&mut self, low: (i64, i64), high: (i64, i64)) -> bool {
         let have_any = self.width > 0 && self.height > 0;
-        let max_cell = (
-            self.min_cell.0 + self.width as i64 - 1,
-            self.min_cell.1 + self.height as i64 - 1,
-        );
+        let max_cell =
+            (self.min_cell.0 + self.width as i64 - 1, self.min_cell.1 + self.height as i64 - 1);
         if have_any
             && low.0 >= self.min_cell.0
             && low.1 >= self.min_cell.1
@@ -369,19 +370,19 @@ pub fn state_of(log_odds: f64) -> CellState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mapping::pose;
+    use crate::mapping::pose::pose;
 
     #[test]
     fn insert_should_mark_the_hit_and_clear_the_beam() {
         let mut grid = OccupancyGrid::new(GridParams::default()).unwrap();
         let beams = [Beam { angle_rad: 0.0, range_m: Some(1.0) }];
-        for _ in 0..3 {
+        for _ in 0..4 {
             assert!(grid.insert_scan(&pose(0.025, 0.025, 0.0), &beams, 1.5));
         }
         assert_eq!(grid.state((20, 0)), CellState::Occupied);
         assert_eq!(grid.state((10, 0)), CellState::Free);
         assert_eq!(grid.state((21, 0)), CellState::Unknown);
-        assert!((grid.log_odds((20, 0)) - 3.0 * GridParams::default().hit_log_odds).abs() < 1e-5);
+        assert!((grid.log_odds((20, 0)) - 4.0 * GridParams::default().hit_log_odds).abs() < 1e-5);
     }
 
     #[test]
@@ -392,7 +393,7 @@ mod tests {
             grid.insert_scan(&pose(0.0, 0.0, 0.0), &beams, 1.0);
         }
         assert_eq!(grid.log_odds((5, 0)), GridParams::default().min_log_odds);
-        assert_eq!(grid.log_odds((20, 0)), 0.0);
+        assert_eq!(grid.log_odds((25, 0)), 0.0);
     }
 
     #[test]

@@ -159,11 +159,8 @@ impl MapImage {
         let mut text = String::new();
         let _ = writeln!(text, "image: {}", self.image);
         let _ = writeln!(text, "resolution: {}", self.resolution_m);
-        let _ = writeln!(
-            text,
-            "origin: [{}, {}, {}]",
-            self.origin[0], self.origin[1], self.origin[2]
-        );
+        let _ =
+            writeln!(text, "origin: [{}, {}, {}]", self.origin[0], self.origin[1], self.origin[2]);
         let _ = writeln!(text, "negate: {}", u8::from(self.negate));
         let _ = writeln!(text, "occupied_thresh: {}", self.occupied_thresh);
         let _ = writeln!(text, "free_thresh: {}", self.free_thresh);
@@ -248,9 +245,11 @@ impl MapImage {
                 .ok_or_else(|| (line, format!("expected `key: value`, found {content:?}")))?;
             let value = value.trim();
             let number = |v: &str| {
-                v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
-                    (line, format!("{} is not a number: {v:?}", key.trim()))
-                })
+                v.trim()
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| (line, format!("{} is not a number: {v:?}", key.trim())))
             };
             match key.trim() {
                 "image" => {

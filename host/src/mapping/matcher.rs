@@ -232,7 +232,8 @@ pub fn match_scan(
     prior: PriorSigma,
     params: &MatcherParams,
 ) -> MatchOutcome {
-    let rejected = MatchOutcome { pose: *predicted, score: 0.0, points: points.len(), accepted: false };
+    let rejected =
+        MatchOutcome { pose: *predicted, score: 0.0, points: points.len(), accepted: false };
     let valid = params.field_resolution_m > 0.0
         && params.sigma_coarse_m > 0.0
         && params.sigma_fine_m > 0.0
@@ -344,9 +345,15 @@ pub fn match_scan(
             for sx in -shift_steps..=shift_steps {
                 let k = ((sy + shift_steps) * side + sx + shift_steps) as usize;
                 let (dx, dy) = (sx as f64 * resolution, sy as f64 * resolution);
-                let score = f64::from(sums[k]) / f64::from(counts[k]).max(floor)
-                    - penalty(dx, dy, dyaw);
-                insert_candidate(&mut candidates, (score, dx, dy, dyaw), params, resolution, yaw_step);
+                let score =
+                    f64::from(sums[k]) / f64::from(counts[k]).max(floor) - penalty(dx, dy, dyaw);
+                insert_candidate(
+                    &mut candidates,
+                    (score, dx, dy, dyaw),
+                    params,
+                    resolution,
+                    yaw_step,
+                );
             }
         }
     }
@@ -434,9 +441,14 @@ fn refine(
     let mut evaluations = 0;
     while (sm > 0.001 || sr > 0.0005) && evaluations < 400 {
         let mut improved = false;
-        for (ox, oy, oyaw) in
-            [(sm, 0.0, 0.0), (-sm, 0.0, 0.0), (0.0, sm, 0.0), (0.0, -sm, 0.0), (0.0, 0.0, sr), (0.0, 0.0, -sr)]
-        {
+        for (ox, oy, oyaw) in [
+            (sm, 0.0, 0.0),
+            (-sm, 0.0, 0.0),
+            (0.0, sm, 0.0),
+            (0.0, -sm, 0.0),
+            (0.0, 0.0, sr),
+            (0.0, 0.0, -sr),
+        ] {
             evaluations += 1;
             let value = score(x + ox, y + oy, yaw + oyaw);
             if value > best {

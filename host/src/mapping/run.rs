@@ -56,7 +56,13 @@ pub struct PriorModel {
 
 impl Default for PriorModel {
     fn default() -> Self {
-        Self { xy_base_m: 0.03, xy_per_m: 0.1, yaw_base_rad: 0.03, yaw_per_rad: 0.1, yaw_per_m: 0.05 }
+        Self {
+            xy_base_m: 0.03,
+            xy_per_m: 0.1,
+            yaw_base_rad: 0.03,
+            yaw_per_rad: 0.1,
+            yaw_per_m: 0.05,
+        }
     }
 }
 
@@ -163,7 +169,9 @@ impl Mapper {
             _ => (*odometry, self.params.prior.sigma(&Pose::identity())),
         };
         let (predicted, sigma) = match compass {
-            Some(c) if !self.corrected.is_empty() && c.sigma_rad > 0.0 && c.heading_rad.is_finite() => {
+            Some(c)
+                if !self.corrected.is_empty() && c.sigma_rad > 0.0 && c.heading_rad.is_finite() =>
+            {
                 let compass_yaw = yaw_from_compass_heading(c.heading_rad);
                 let (vp, vc) = (sigma.yaw_rad.powi(2), c.sigma_rad.powi(2));
                 let yaw = predicted.rotation.angle();
@@ -409,7 +417,11 @@ impl std::str::FromStr for ClipWindow {
     fn from_str(text: &str) -> Result<Self, String> {
         let (low, high) = text.split_once(':').ok_or("expected MIN:MAX in metres, e.g. 0.2:1.5")?;
         let parse = |v: &str| {
-            v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or(format!("not a number: {v:?}"))
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or(format!("not a number: {v:?}"))
         };
         let (min_m, max_m) = (parse(low)?, parse(high)?);
         if !(min_m >= 0.0 && min_m < max_m) {

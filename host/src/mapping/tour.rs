@@ -131,19 +131,29 @@ impl Tour {
             Some(noise) => {
                 let n = noise.get_ref();
                 OdometryNoise {
-                    sigma_m_per_m: sigma(&n.sigma_m_per_m, defaults.sigma_m_per_m, "sigma_m_per_m")?,
+                    sigma_m_per_m: sigma(
+                        &n.sigma_m_per_m,
+                        defaults.sigma_m_per_m,
+                        "sigma_m_per_m",
+                    )?,
                     sigma_rad_per_rad: sigma(
                         &n.sigma_rad_per_rad,
                         defaults.sigma_rad_per_rad,
                         "sigma_rad_per_rad",
                     )?,
-                    sigma_rad_per_m: sigma(&n.sigma_rad_per_m, defaults.sigma_rad_per_m, "sigma_rad_per_m")?,
+                    sigma_rad_per_m: sigma(
+                        &n.sigma_rad_per_m,
+                        defaults.sigma_rad_per_m,
+                        "sigma_rad_per_m",
+                    )?,
                 }
             }
         };
         let compass_sigma_rad = match &raw.compass {
             None => None,
-            Some(c) => Some(sigma(&Some(c.get_ref().sigma_deg.clone()), 0.0, "sigma_deg")?.to_radians()),
+            Some(c) => {
+                Some(sigma(&Some(c.get_ref().sigma_deg.clone()), 0.0, "sigma_deg")?.to_radians())
+            }
         };
         let mut stops = Vec::new();
         for stop in &raw.stop {
@@ -195,7 +205,12 @@ where
             return Err(TourError {
                 line: 0,
                 column: 0,
-                message: format!("stop {} at ({:.3}, {:.3}) is not free space in the room", index + 1, at.x, at.y),
+                message: format!(
+                    "stop {} at ({:.3}, {:.3}) is not free space in the room",
+                    index + 1,
+                    at.x,
+                    at.y
+                ),
             });
         }
     }
@@ -226,7 +241,8 @@ fn noisy_increment(increment: &Pose, noise: &OdometryNoise, rng: &mut SplitMix64
     let distance = dx.hypot(dy);
     let first_turn = if distance > 1e-9 { dy.atan2(dx) } else { 0.0 };
     let second_turn = wrap_angle(increment.rotation.angle() - first_turn);
-    let turn_sigma = |turn: f64| noise.sigma_rad_per_rad * turn.abs() + noise.sigma_rad_per_m * distance;
+    let turn_sigma =
+        |turn: f64| noise.sigma_rad_per_rad * turn.abs() + noise.sigma_rad_per_m * distance;
     let noisy_first = first_turn + turn_sigma(first_turn) * rng.normal();
     let noisy_distance = distance + noise.sigma_m_per_m * distance * rng.normal();
     let noisy_second = second_turn + turn_sigma(second_turn) * rng.normal();
@@ -269,7 +285,10 @@ impl Default for RayScan {
 
 /// A scanner that ray-casts the room: beams from `−fov/2` (for a full circle, from −π) in
 /// `step_rad` steps; a hit outside `min_range_m..=max_range_m` after noise is no reading.
-pub fn ray_cast_scanner(room: &Room, spec: RayScan) -> impl FnMut(Pose) -> Vec<(f64, Option<f64>)> + '_ {
+pub fn ray_cast_scanner(
+    room: &Room,
+    spec: RayScan,
+) -> impl FnMut(Pose) -> Vec<(f64, Option<f64>)> + '_ {
     let mut rng = SplitMix64::new(spec.seed);
     let full_circle = spec.fov_rad >= std::f64::consts::TAU - 1e-9;
     let count = if spec.step_rad > 0.0 && spec.fov_rad.is_finite() {
@@ -284,9 +303,9 @@ pub fn ray_cast_scanner(room: &Room, spec: RayScan) -> impl FnMut(Pose) -> Vec<(
             .map(|i| {
                 let angle = -spec.fov_rad / 2.0 + i as f64 * spec.step_rad;
                 let hit = room.cast(origin, at.rotation.angle() + angle, spec.max_range_m + 0.1);
-                let range = hit.map(|h| h.range_m + spec.noise_sigma_m * rng.normal()).filter(|r| {
-                    (spec.min_range_m..=spec.max_range_m).contains(r)
-                });
+                let range = hit
+                    .map(|h| h.range_m + spec.noise_sigma_m * rng.normal())
+                    .filter(|r| (spec.min_range_m..=spec.max_range_m).contains(r));
                 (angle, range)
             })
             .collect()
