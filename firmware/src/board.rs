@@ -1,10 +1,12 @@
 //! The AVR board: the module's hardware traits on this MCU's peripherals.
 
-use emr_module::board::{Board, Sensors, System};
+use emr_module::board::{Board, Motors, Sensors, System};
+use emr_module::motion::{Axis, StepOut};
+use emr_proto::MotorId;
 
 use crate::twi::Twi;
 use crate::uart::Uart;
-use crate::{chip, clock};
+use crate::{chip, clock, stepper};
 
 /// The board the firmware runs on.
 pub struct AvrBoard {
@@ -19,6 +21,7 @@ impl AvrBoard {
         clock::init();
         chip::adc_init();
         chip::power_init();
+        stepper::init();
         Self { uart: Uart::new(), twi: Twi::new() }
     }
 }
@@ -53,6 +56,42 @@ impl Sensors for AvrBoard {
 
     fn select_power(&mut self, line: Option<u8>) {
         chip::power_select(line.unwrap_or(0));
+    }
+}
+
+impl Motors for AvrBoard {
+    fn with_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> R {
+        stepper::with_axis(motor.index(), f)
+    }
+
+    fn start_steps(&mut self, motor: MotorId) {
+        stepper::start(motor.index());
+    }
+
+    fn output_step(&mut self, motor: MotorId, step: StepOut) {
+        stepper::single(motor.index(), step);
+    }
+
+    fn set_driver(
+        &mut self,
+        motor: MotorId,
+        enabled: bool,
+        half_step: bool,
+        reduced_current: bool,
+    ) {
+        chip::stepper_driver(motor.index(), enabled, half_step, reduced_current);
+    }
+
+    fn reset_driver(&mut self, motor: MotorId) {
+        chip::stepper_reset(motor.index());
+    }
+
+    fn home(&mut self, motor: MotorId) -> Option<bool> {
+        chip::stepper_home(motor.index())
+    }
+
+    fn fault(&mut self, motor: MotorId) -> bool {
+        chip::stepper_fault(motor.index())
     }
 }
 

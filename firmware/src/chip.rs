@@ -280,14 +280,14 @@ pub fn adc_read(channel: u8) -> u16 {
     dp.ADC.adc.read().bits()
 }
 
-/// The 74HCT4514's address lines A0–A3: PB1–PB4 on the ATmega328P, PC2–PC5 on the ATmega16/32.
+/// The 74HCT4514's address lines A0–A3: PD4–PD7 on the ATmega328P, PC2–PC5 on the ATmega16/32.
 /// Address 0 powers no sensor.
 pub fn power_init() {
     let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.PORTB.ddrb.modify(|r, w| w.bits(r.bits() | 0b0001_1110));
-        dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !0b0001_1110));
+        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_0000));
+        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b1111_0000));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
@@ -310,10 +310,220 @@ pub fn power_select(address: u8) {
     let address = address & 0x0F;
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.PORTB.portb.modify(|r, w| w.bits((r.bits() & !0b0001_1110) | address << 1));
+        dp.PORTD.portd.modify(|r, w| w.bits((r.bits() & !0b1111_0000) | address << 4));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         dp.PORTC.portc.modify(|r, w| w.bits((r.bits() & !0b0011_1100) | address << 2));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The steppers' driver lines and Timer1 (docs/hardware.md):
+//
+// | signal | ATmega328P | ATmega16/32 |
+// |---|---|---|
+// | STEP 1 / 2 | PB1 (OC1A) / PB2 (OC1B) | PD5 (OC1A) / PD4 (OC1B) |
+// | DIR 1 / 2 | PD2 / PD3 | PD2 / PD3 |
+// | ENABLE 1 / 2 | PB4 / PB5 | PD6 / PD7 |
+// | HALF 1 / 2 | PB0 / PB3 | PB0 / PB1 |
+// | RESET 1 / 2 (active low) | — | PB2 / PB3 |
+// | reduced current 1 / 2 | — | PB4 / PB5 |
+// | fault 1 / 2 (input, active low) | — | PB6 / PB7 |
+// | HOME 1 / 2 (input, high at home) | — | PC6 / PC7 |
+//
+// Timer1 runs free at clk/64 (250 kHz, 4 µs per tick). Each STEP line is the timer's compare
+// output, set by the hardware at the exact compare tick; the compare interrupt then plans the
+// next step, moves the compare register on by its interval and ends the pulse by forcing a
+// "clear" compare. Step edges therefore fall exactly on the planned ticks, whatever the
+// interrupt latency.
+
+/// Timer1 prescaler: 16 MHz / 64 = 250 kHz.
+pub const STEP_TIMER_HZ: u32 = CPU_HZ / 64;
+const _: () = assert!(STEP_TIMER_HZ == emr_module::motion::TIMER_HZ);
+
+// TCCR1A compare-output modes: 11 = set on match, 10 = clear on match.
+const COM1A_SET: u8 = 0b11 << 6;
+const COM1B_SET: u8 = 0b11 << 4;
+const COM1A_MASK: u8 = 0b11 << 6;
+const COM1B_MASK: u8 = 0b11 << 4;
+const COM1A_CLEAR: u8 = 0b10 << 6;
+const COM1B_CLEAR: u8 = 0b10 << 4;
+
+/// Sets up Timer1 and the driver lines: STEP low, drivers disabled, RESET released.
+pub fn stepper_init() {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        // Outputs: PB0 HALF1, PB1 STEP1, PB2 STEP2, PB3 HALF2, PB4 EN1, PB5 EN2; PD2/PD3 DIR.
+        dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !0b0011_1111));
+        dp.PORTB.ddrb.modify(|r, w| w.bits(r.bits() | 0b0011_1111));
+        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b0000_1100));
+        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b0000_1100));
+        dp.TC1.tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        dp.TC1.tccr1b.write(|w| w.bits(0b011)); // clk/64, normal mode
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        // PD2/PD3 DIR, PD4/PD5 STEP, PD6/PD7 EN; PB0–PB5 HALF, RESET, current; PB6/PB7 fault in
+        // with pull-ups; PC6/PC7 HOME in with pull-ups.
+        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b1111_1100));
+        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_1100));
+        dp.PORTB.portb.modify(|r, w| w.bits((r.bits() & !0b0011_0011) | 0b1100_1100));
+        dp.PORTB.ddrb.modify(|r, w| w.bits((r.bits() & !0b1100_0000) | 0b0011_1111));
+        dp.PORTC.portc.modify(|r, w| w.bits(r.bits() | 0b1100_0000));
+        dp.PORTC.ddrc.modify(|r, w| w.bits(r.bits() & !0b1100_0000));
+        dp.TC1.tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        dp.TC1.tccr1b.write(|w| w.bits(0b011));
+    }
+}
+
+/// Sets motor `index`'s DIR line (high = clockwise).
+pub fn stepper_direction(index: usize, clockwise: bool) {
+    let dp = peripherals();
+    let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
+    unsafe {
+        dp.PORTD
+            .portd
+            .modify(|r, w| w.bits(if clockwise { r.bits() | bit } else { r.bits() & !bit }));
+    }
+}
+
+/// Schedules motor `index`'s next STEP edge `interval` ticks after its last one (`from_now`:
+/// after the timer's present count instead), and enables its compare interrupt.
+pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
+    let dp = peripherals();
+    let tc = &dp.TC1;
+    unsafe {
+        if index == 0 {
+            let base = if from_now { tc.tcnt1.read().bits() } else { tc.ocr1a.read().bits() };
+            tc.ocr1a.write(|w| w.bits(base.wrapping_add(interval)));
+        } else {
+            let base = if from_now { tc.tcnt1.read().bits() } else { tc.ocr1b.read().bits() };
+            tc.ocr1b.write(|w| w.bits(base.wrapping_add(interval)));
+        }
+        #[cfg(feature = "atmega328p")]
+        {
+            let bit = if index == 0 { 1 << 1 } else { 1 << 2 };
+            if from_now {
+                tc.tifr1.write(|w| w.bits(bit));
+            }
+            tc.timsk1.modify(|r, w| w.bits(r.bits() | bit));
+        }
+        #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+        {
+            let bit = if index == 0 { 1 << 4 } else { 1 << 3 };
+            if from_now {
+                tc.tifr.write(|w| w.bits(bit));
+            }
+            tc.timsk.modify(|r, w| w.bits(r.bits() | bit));
+        }
+    }
+}
+
+/// Stops motor `index`'s compare interrupt.
+pub fn stepper_halt(index: usize) {
+    let dp = peripherals();
+    unsafe {
+        #[cfg(feature = "atmega328p")]
+        dp.TC1.timsk1.modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 1 } else { 1 << 2 })));
+        #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+        dp.TC1.timsk.modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 4 } else { 1 << 3 })));
+    }
+}
+
+/// Forces motor `index`'s STEP line to `high` at once (a forced compare in set or clear
+/// mode), leaving the line in "set on match" mode for the next scheduled step.
+pub fn stepper_force(index: usize, high: bool) {
+    let dp = peripherals();
+    let tc = &dp.TC1;
+    let (mask, set, clear) = if index == 0 {
+        (COM1A_MASK, COM1A_SET, COM1A_CLEAR)
+    } else {
+        (COM1B_MASK, COM1B_SET, COM1B_CLEAR)
+    };
+    let mode = if high { set } else { clear };
+    unsafe {
+        let a = tc.tccr1a.read().bits() & !mask;
+        #[cfg(feature = "atmega328p")]
+        {
+            tc.tccr1a.write(|w| w.bits(a | mode));
+            tc.tccr1c.write(|w| w.bits(if index == 0 { 1 << 7 } else { 1 << 6 }));
+            tc.tccr1a.write(|w| w.bits(a | set));
+        }
+        #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+        {
+            // FOC1A/FOC1B are bits 3 and 2 of TCCR1A on these MCUs.
+            let foc = if index == 0 { 1 << 3 } else { 1 << 2 };
+            tc.tccr1a.write(|w| w.bits(a | mode | foc));
+            tc.tccr1a.write(|w| w.bits(a | set));
+        }
+    }
+}
+
+/// The driver's static inputs.
+pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_current: bool) {
+    let dp = peripherals();
+    let put = |bits: u8, mask: u8, on: bool| if on { bits | mask } else { bits & !mask };
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        let _ = reduced_current; // not wired on the ATmega328P
+        let (enable, half) = if index == 0 { (1 << 4, 1 << 0) } else { (1 << 5, 1 << 3) };
+        dp.PORTB.portb.modify(|r, w| w.bits(put(put(r.bits(), enable, enabled), half, half_step)));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        let enable = if index == 0 { 1 << 6 } else { 1 << 7 };
+        dp.PORTD.portd.modify(|r, w| w.bits(put(r.bits(), enable, enabled)));
+        let (half, current) = if index == 0 { (1 << 0, 1 << 4) } else { (1 << 1, 1 << 5) };
+        dp.PORTB
+            .portb
+            .modify(|r, w| w.bits(put(put(r.bits(), half, half_step), current, reduced_current)));
+    }
+}
+
+/// Pulses the driver's RESET line (≥ 1 µs low) where it is wired.
+pub fn stepper_reset(index: usize) {
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    {
+        let dp = peripherals();
+        let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
+        unsafe {
+            dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !bit));
+            avr_device::asm::delay_cycles(32);
+            dp.PORTB.portb.modify(|r, w| w.bits(r.bits() | bit));
+        }
+    }
+    #[cfg(feature = "atmega328p")]
+    let _ = index; // not wired: the firmware steps the translator home instead
+}
+
+/// The driver's HOME output where wired (high at the home state).
+pub fn stepper_home(index: usize) -> Option<bool> {
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    {
+        let dp = peripherals();
+        let bit = if index == 0 { 1 << 6 } else { 1 << 7 };
+        Some(dp.PORTC.pinc.read().bits() & bit != 0)
+    }
+    #[cfg(feature = "atmega328p")]
+    {
+        let _ = index;
+        None
+    }
+}
+
+/// The driver's fault input (active low) where wired.
+pub fn stepper_fault(index: usize) -> bool {
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    {
+        let dp = peripherals();
+        let bit = if index == 0 { 1 << 6 } else { 1 << 7 };
+        dp.PORTB.pinb.read().bits() & bit == 0
+    }
+    #[cfg(feature = "atmega328p")]
+    {
+        let _ = index;
+        false
     }
 }

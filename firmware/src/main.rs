@@ -8,6 +8,7 @@
 //! | `uart.rs` | interrupt-driven receive ring buffer, blocking transmit |
 //! | `twi.rs` | I²C master with bounded waits |
 //! | `clock.rs` | 1 kHz tick |
+//! | `stepper.rs` | Timer1 step interrupts and the two axes |
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
@@ -16,6 +17,7 @@
 mod board;
 mod chip;
 mod clock;
+mod stepper;
 mod twi;
 mod uart;
 
@@ -78,6 +80,20 @@ fn TIMER0_COMPA() {
 #[cfg(any(feature = "atmega16", feature = "atmega32"))]
 fn TIMER0_COMP() {
     clock::on_tick();
+}
+
+#[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+fn TIMER1_COMPA() {
+    stepper::on_compare(0);
+}
+
+#[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+fn TIMER1_COMPB() {
+    stepper::on_compare(1);
 }
 
 /// A panic halts the module with interrupts off and no message: formatting code would not fit,

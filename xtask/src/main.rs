@@ -5,6 +5,7 @@
 //! | `firmware [--mcu M \| --all]` | build the AVR firmware (release, LTO): ELF + Intel HEX in `firmware/target/`, size table against the budgets |
 //! | `avr-check` | `cargo check` every `no_std` core for `avr-none` |
 //! | `flash --port P [--mcu M]` | upload the HEX to a board with avrdude |
+//! | `bench-avr [--json]` | AVR cycles per ramp step and per conversion, measured in the simulator |
 //! | `test` | everything CI runs: format, lints, docs, `avr-check`, all firmware builds, all tests (host and simulator) |
 //!
 //! The AVR steps need nightly Rust with `rust-src`: rustup's `nightly` (the component is added
@@ -105,6 +106,7 @@ fn run(args: Vec<String>) -> Result<()> {
             flash(&t, &port)
         }
         "test" => test_all(),
+        "bench-avr" => bench_avr(&Toolchain::detect()?, rest.iter().any(|a| a == "--json")),
         "help" | "--help" | "-h" => {
             println!(
                 "usage: cargo xtask <firmware [--mcu M|--all] | avr-check | flash --port P [--mcu M] | test>"
@@ -365,6 +367,26 @@ fn flash(t: &Target, port: &str) -> Result<()> {
             .args(["-P", port, "-D", "-U"])
             .arg(format!("flash:w:{}:i", hex.display())),
     )
+}
+
+/// Builds the cycle benchmark firmware and runs it in the simulator.
+fn bench_avr(toolchain: &Toolchain, json: bool) -> Result<()> {
+    let dir = root().join("firmware");
+    status(
+        toolchain
+            .cargo(&dir)
+            .args(["build", "--release", "--bin", "emr-bench", "--target-dir", "target/atmega328p"])
+            .env("RUSTFLAGS", avr_rustflags("atmega328p")),
+    )?;
+    let built = dir.join("target/atmega328p/avr-none/release/emr-bench.elf");
+    let elf = dir.join("target/emr-bench-atmega328p.elf");
+    std::fs::copy(&built, &elf).with_context(|| format!("copy {}", built.display()))?;
+    let mut command =
+        cargo_host(&["run", "--quiet", "--release", "-p", "emr-tests", "--bin", "bench_avr", "--"]);
+    if json {
+        command.arg("--json");
+    }
+    status(&mut command)
 }
 
 fn cargo_host(args: &[&str]) -> Command {

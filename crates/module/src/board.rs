@@ -4,6 +4,10 @@
 //! simulator implements them on a model of the board; [`crate::testing`] has plain reference
 //! implementations. The logic never touches a register, a pin or a clock directly.
 
+use emr_proto::MotorId;
+
+use crate::motion::{Axis, StepOut};
+
 /// A byte-oriented serial link: the UART.
 ///
 /// # Contract
@@ -71,11 +75,45 @@ pub trait Sensors {
     fn select_power(&mut self, line: Option<u8>);
 }
 
+/// The two steppers' drivers and their step timer (seed §6.5.3).
+///
+/// # Contract
+/// - The board owns both [`Axis`] values. [`Motors::with_axis`] MUST run `f` with the axis's
+///   step interrupt held off, and MUST NOT be called from that interrupt.
+/// - [`Motors::start_steps`] MUST, if the motor's step timer is idle, take the axis's next
+///   step ([`Axis::next_step`]) and schedule it after its interval, setting the direction
+///   output first; from then on the timer MUST call [`Axis::next_step`] at each step and output
+///   the step at the exact tick, until it returns `None`, and then stop and clear
+///   [`Axis::running`]. If the timer runs already, it MUST do nothing.
+/// - [`Motors::output_step`] MUST output one step now (a single `m s` step).
+/// - [`Motors::set_driver`] MUST set the driver's ENABLE, HALF/FULL and reduced-current
+///   inputs; [`Motors::reset_driver`] MUST pulse its RESET input where one is wired (and do
+///   nothing otherwise).
+/// - [`Motors::home`] MUST return the driver's HOME output, `None` where not wired;
+///   [`Motors::fault`] whether the driver signals over-temperature or overload (false where
+///   not wired).
+pub trait Motors {
+    /// Runs `f` on `motor`'s axis, the step interrupt held off.
+    fn with_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> R;
+    /// Starts stepping the planned move, if the timer is idle.
+    fn start_steps(&mut self, motor: MotorId);
+    /// One step now.
+    fn output_step(&mut self, motor: MotorId, step: StepOut);
+    /// The driver's static inputs.
+    fn set_driver(&mut self, motor: MotorId, enabled: bool, half_step: bool, reduced_current: bool);
+    /// Pulses RESET.
+    fn reset_driver(&mut self, motor: MotorId);
+    /// The HOME output.
+    fn home(&mut self, motor: MotorId) -> Option<bool>;
+    /// The fault input.
+    fn fault(&mut self, motor: MotorId) -> bool;
+}
+
 /// Everything the module's logic drives, bundled so that one value is passed around.
 ///
 /// The I²C bus is [`embedded_hal::i2c::I2c`]: the EEPROM and the PCF8591 converters sit on it,
 /// with the module as the bus master.
-pub trait Board: System + Sensors {
+pub trait Board: System + Sensors + Motors {
     /// The serial link to the host.
     type Link: SerialLink;
     /// The I²C bus, module as master.

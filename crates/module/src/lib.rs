@@ -35,6 +35,7 @@ pub mod board;
 pub mod convert;
 pub mod eeprom;
 mod module;
+pub mod motion;
 pub mod sensors;
 #[cfg(feature = "testing")]
 pub mod testing;

@@ -7,13 +7,14 @@ use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
 use emr_proto::request::{COMMIT_CHANGE_MODEL, SENSOR_COUNT, opcode};
 use emr_proto::{
     Distance, ErrorCode, ErrorReply, FaultReport, FaultSource, MAX_FRAME_LEN, Mcu, ModuleState,
-    PROTOCOL_VERSION, Quality, Refusal, Request, RequestFrame, ResetCause, Response, ResponseFrame,
-    SensorId, SlotState, SlotStates, Status, StatusFlags,
+    MotorCommand, MotorFlags, MotorId, PROTOCOL_VERSION, Quality, Refusal, Request, RequestFrame,
+    ResetCause, Response, ResponseFrame, SensorId, SlotState, SlotStates, Status, StatusFlags,
 };
 
 use crate::board::{Board, SerialLink};
 use crate::convert::{Converter, ImageFault, adc_kind_of, warm_up_ms};
 use crate::eeprom::{Eeprom, EepromError};
+use crate::motion::{self, Axis, HEAD_FULL_STEPS_PER_REV, MotionError, steps_from_cdeg};
 use crate::sensors::{self, ReadError, Supply};
 
 /// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
@@ -130,6 +131,13 @@ impl Module {
         state.flags = state.flags.with(StatusFlags::EEPROM_PRESENT, present);
         board.feed_watchdog();
         state.load_images(board);
+        for motor in [MotorId::One, MotorId::Two] {
+            let config = motion::DEFAULT_RAMP;
+            if let Ok(planner) = Axis::plan(&config) {
+                let _ = board.with_axis(motor, |axis| axis.install(planner, config));
+            }
+            board.set_driver(motor, false, false, false);
+        }
         state.state = ModuleState::Ready;
         let status = state.status(board);
         self.reply.build(
@@ -146,6 +154,7 @@ impl Module {
     /// complete request, then restarts the MCU if a `z` request asked for it.
     pub fn poll<B: Board>(&mut self, board: &mut B) {
         board.feed_watchdog();
+        self.state.motor_tasks(board);
         let overruns = board.link().take_overruns();
         let counters = &mut self.state.counters;
         counters.rx_overruns = counters.rx_overruns.saturating_add(overruns);
@@ -348,9 +357,9 @@ impl State {
             Request::CommitImage { bank, model, inputs, flags } => {
                 self.commit_image(board, bank, model, inputs, flags)
             }
+            Request::Motor(motor, command) => self.motor(board, motor, command),
             // Valid requests whose part of the module is not built yet.
             Request::Scan
-            | Request::Motor(..)
             | Request::GetScanConfig
             | Request::SetScanConfig(_)
             | Request::Ranges { .. }
@@ -361,11 +370,18 @@ impl State {
     }
 
     fn status<B: Board>(&self, board: &mut B) -> Status {
+        let moving = board.with_axis(MotorId::One, |a| a.is_moving())
+            || board.with_axis(MotorId::Two, |a| a.is_moving());
+        let state = if self.state == ModuleState::Ready && moving {
+            ModuleState::Moving
+        } else {
+            self.state
+        };
         Status {
             protocol_version: PROTOCOL_VERSION,
             firmware_version: self.identity.firmware_version,
             mcu: self.identity.mcu,
-            state: self.state,
+            state,
             reset_cause: self.reset_cause,
             flags: self.flags,
             uptime_ms: board.now_ms().wrapping_sub(self.started_ms),
@@ -652,3 +668,120 @@ fn input_values(bytes: &[u8; emr_proto::MAX_PAYLOAD]) -> emr_proto::InputValues<
 
 // The scratch buffer is exactly the 64 bytes of 32 values.
 const _: () = assert!(emr_proto::InputValues::LEN == emr_proto::MAX_PAYLOAD);
+
+impl State {
+    /// A motor command (protocol §3.6); every one answers with the motor's state.
+    fn motor<B: Board>(
+        &mut self,
+        board: &mut B,
+        motor: MotorId,
+        command: MotorCommand,
+    ) -> Result<Response<'static>, ErrorReply> {
+        let busy = ErrorReply::new(ErrorCode::Busy, motor.opcode());
+        let refuse = |error: MotionError| match error {
+            MotionError::Moving => busy,
+            MotionError::BadRamp(_) => ErrorReply::bad_argument(1),
+            MotionError::OutOfRange => ErrorReply::bad_argument(1),
+            MotionError::Fault => {
+                ErrorReply::new(ErrorCode::HardwareFault, motor_fault_source(motor))
+            }
+        };
+        let mut start = false;
+        match command {
+            MotorCommand::Configure(config) => {
+                // Built outside the step interrupt's lock: setup takes tens of milliseconds.
+                let planner = Axis::plan(&config).map_err(refuse)?;
+                board.with_axis(motor, |axis| axis.install(planner, config)).map_err(refuse)?;
+            }
+            MotorCommand::On => board.with_axis(motor, Axis::enable),
+            MotorCommand::Off => {
+                start = board.with_axis(motor, Axis::request_disable);
+                if !start {
+                    self.finish_disable(board, motor);
+                }
+            }
+            MotorCommand::HalfStep | MotorCommand::FullStep => {
+                let half = command == MotorCommand::HalfStep;
+                board.with_axis(motor, |axis| axis.set_half_step(half)).map_err(refuse)?;
+            }
+            MotorCommand::Left | MotorCommand::Right => {
+                let right = command == MotorCommand::Right;
+                board.with_axis(motor, |axis| axis.set_right(right));
+            }
+            MotorCommand::Step => {
+                let step = board.with_axis(motor, |axis| {
+                    axis.enable();
+                    axis.single_step()
+                });
+                let step = step.map_err(refuse)?;
+                self.drive(board, motor);
+                board.output_step(motor, step);
+            }
+            MotorCommand::MoveTo { angle_cdeg } => {
+                let half = board.with_axis(motor, |axis| axis.half_step());
+                let per_rev =
+                    if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV };
+                let target =
+                    steps_from_cdeg(angle_cdeg, per_rev).ok_or(ErrorReply::bad_argument(1))?;
+                board.with_axis(motor, |axis| axis.move_to(target)).map_err(refuse)?;
+                start = true;
+            }
+            MotorCommand::GoTo { position_steps } => {
+                board.with_axis(motor, |axis| axis.move_to(position_steps)).map_err(refuse)?;
+                start = true;
+            }
+            MotorCommand::Stop => board.with_axis(motor, Axis::stop),
+            MotorCommand::Zero => board.with_axis(motor, Axis::zero).map_err(refuse)?,
+            MotorCommand::Query => {}
+        }
+        self.drive(board, motor);
+        if start {
+            board.start_steps(motor);
+        }
+        let home = board.home(motor);
+        Ok(Response::Motor(board.with_axis(motor, |axis| axis.status(home))))
+    }
+
+    /// Puts the axis's enable and step mode on the driver's inputs.
+    fn drive<B: Board>(&mut self, board: &mut B, motor: MotorId) {
+        let (enabled, half, moving) =
+            board.with_axis(motor, |a| (a.enabled(), a.half_step(), a.is_moving()));
+        // Reduced current while holding, full current while moving (seed §6.5.3).
+        board.set_driver(motor, enabled, half, enabled && !moving);
+    }
+
+    fn finish_disable<B: Board>(&mut self, board: &mut B, motor: MotorId) {
+        board.reset_driver(motor);
+        board.with_axis(motor, Axis::finish_disable);
+        self.drive(board, motor);
+    }
+
+    /// Background work on the motors, every turn of the main loop: a pending disable, a driver
+    /// fault, the current reduction once a move is over.
+    fn motor_tasks<B: Board>(&mut self, board: &mut B) {
+        for motor in [MotorId::One, MotorId::Two] {
+            if board.fault(motor)
+                && !board.with_axis(motor, |a| a.status(None).flags.contains(MotorFlags::FAULT))
+            {
+                board.with_axis(motor, Axis::latch_fault);
+                let flag = match motor {
+                    MotorId::One => emr_proto::FaultFlags::MOTOR_1,
+                    MotorId::Two => emr_proto::FaultFlags::MOTOR_2,
+                };
+                self.counters.flags = self.counters.flags.with(flag, true);
+                self.flags = self.flags.with(StatusFlags::FAULT_LATCHED, true);
+                self.drive(board, motor);
+            }
+            if board.with_axis(motor, |a| a.disable_due()) {
+                self.finish_disable(board, motor);
+            }
+        }
+    }
+}
+
+const fn motor_fault_source(motor: MotorId) -> u8 {
+    match motor {
+        MotorId::One => FaultSource::Motor1 as u8,
+        MotorId::Two => FaultSource::Motor2 as u8,
+    }
+}

@@ -17,7 +17,9 @@ use emr_proto::frame::write_uart_frame;
 use emr_proto::{MAX_FRAME_LEN, RequestFrame};
 
 use crate::EEPROM_ADDRESS;
-use crate::board::{Board, Sensors, SerialLink, System};
+use crate::board::{Board, Motors, Sensors, SerialLink, System};
+use crate::motion::{Axis, StepOut};
+use emr_proto::MotorId;
 
 /// A serial link made of two queues.
 #[derive(Debug, Default, Clone)]
@@ -159,6 +161,16 @@ pub struct TestBoard {
     pub power_line: Option<u8>,
     /// Every supply switch, with the time it happened.
     pub power_log: Vec<(u32, Option<u8>)>,
+    /// The two motors' axes.
+    pub axes: [Axis; 2],
+    /// The steps each motor's timer output, in order (run by [`TestBoard::run_motors`]).
+    pub steps: [Vec<StepOut>; 2],
+    /// The driver inputs last set: enabled, half step, reduced current.
+    pub drivers: [(bool, bool, bool); 2],
+    /// RESET pulses per driver.
+    pub resets: [u32; 2],
+    /// The fault inputs.
+    pub faults: [bool; 2],
     /// Restarts requested.
     pub restarts: u32,
     /// Watchdog feeds seen.
@@ -178,6 +190,11 @@ impl TestBoard {
             adc: [Some(512); 8],
             power_line: None,
             power_log: Vec::new(),
+            axes: [Axis::NEW, Axis::NEW],
+            steps: [Vec::new(), Vec::new()],
+            drivers: [(false, false, false); 2],
+            resets: [0; 2],
+            faults: [false; 2],
             restarts: 0,
             watchdog_feeds: 0,
             decoder: Decoder::new(),
@@ -246,6 +263,61 @@ impl Sensors for TestBoard {
     fn select_power(&mut self, line: Option<u8>) {
         self.power_line = line;
         self.power_log.push((self.now_ms, line));
+    }
+}
+
+impl TestBoard {
+    /// Runs both motors' step timers until their moves are over, recording every step and
+    /// advancing the clock by the step intervals (at 4 µs per tick).
+    pub fn run_motors(&mut self) {
+        for index in 0..2 {
+            while self.axes[index].running {
+                match self.axes[index].next_step() {
+                    Some(step) => {
+                        let us = u32::from(step.interval_ticks) * 4;
+                        self.delay_us(u16::try_from(us).unwrap_or(u16::MAX));
+                        self.steps[index].push(step);
+                    }
+                    None => self.axes[index].running = false,
+                }
+            }
+        }
+    }
+}
+
+impl Motors for TestBoard {
+    fn with_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> R {
+        f(&mut self.axes[motor.index()])
+    }
+
+    fn start_steps(&mut self, motor: MotorId) {
+        self.axes[motor.index()].running = true;
+    }
+
+    fn output_step(&mut self, motor: MotorId, step: StepOut) {
+        self.steps[motor.index()].push(step);
+    }
+
+    fn set_driver(
+        &mut self,
+        motor: MotorId,
+        enabled: bool,
+        half_step: bool,
+        reduced_current: bool,
+    ) {
+        self.drivers[motor.index()] = (enabled, half_step, reduced_current);
+    }
+
+    fn reset_driver(&mut self, motor: MotorId) {
+        self.resets[motor.index()] += 1;
+    }
+
+    fn home(&mut self, _motor: MotorId) -> Option<bool> {
+        None
+    }
+
+    fn fault(&mut self, motor: MotorId) -> bool {
+        self.faults[motor.index()]
     }
 }
 

@@ -134,10 +134,24 @@ macro_rules! flags {
                 self.0 & other.0 == other.0
             }
 
+            /// The flags of both.
+            #[must_use]
+            pub const fn union(self, other: Self) -> Self {
+                Self(self.0 | other.0)
+            }
+
             /// `self` with the flags of `other` set or cleared.
             #[must_use]
             pub const fn with(self, other: Self, on: bool) -> Self {
                 if on { Self(self.0 | other.0) } else { Self(self.0 & !other.0) }
+            }
+        }
+
+        impl core::ops::BitOr for $name {
+            type Output = Self;
+
+            fn bitor(self, other: Self) -> Self {
+                self.union(other)
             }
         }
     };

@@ -1,0 +1,446 @@
+//! The two steppers (seed §6.5.3, §6.6.4): a ramp planner per motor, driven by a step timer,
+//! the position in steps, the step mode and the driver's home state.
+//!
+//! An [`Axis`] is shared between the main loop (commands) and the step timer's interrupt
+//! ([`Axis::next_step`]); the board keeps both axes and lends them through
+//! [`crate::board::Motors::with_axis`], holding the interrupt off meanwhile. Everything slow —
+//! building a planner from new parameters — happens outside that lock.
+//!
+//! # Units
+//! Positions are steps of the current step mode from the zero position; the timer counts
+//! [`TIMER_HZ`] ticks per second (ATmega Timer1 at clk/64). Head angles are hundredths of a
+//! degree, positive clockwise seen from above (the local map's convention), and a step
+//! "right" (clockwise) counts up.
+
+use emr_proto::{MotorFlags, MotorStatus, RampConfig, RampProfile};
+use emr_ramp::{Direction, Params, PlanError, Planner, Profile};
+
+/// Step timer ticks per second: 16 MHz / 64, 4 µs per tick.
+pub const TIMER_HZ: u32 = 250_000;
+
+/// Half-steps in one cycle of the driver's phase sequence (seed Table 16); the L297's home
+/// state is phase 0.
+pub const PHASES: u8 = 8;
+
+/// The head's drive: seed §3.2.2, gears 10/40 · 5/80 behind a 3.6° (100 steps per revolution)
+/// motor, 1:64, 0.05625° per full step.
+pub const HEAD_FULL_STEPS_PER_REV: u32 = 6400;
+
+/// The ramp a motor starts with (and returns to when the start-up variables hold none).
+pub const DEFAULT_RAMP: RampConfig = RampConfig {
+    profile: RampProfile::Linear,
+    start_rate_sps: 200,
+    max_rate_sps: 1000,
+    accel: 4000,
+};
+
+/// The step to output, as the step interrupt drives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepOut {
+    /// Timer ticks from the previous step to this one.
+    pub interval_ticks: u16,
+    /// Direction of this step (clockwise = [`Direction::Forward`]).
+    pub direction: Direction,
+    /// The driver's phase after this step, in half-steps (0 … 7).
+    pub phase: u8,
+}
+
+/// One motor's motion state.
+#[derive(Debug, Clone)]
+pub struct Axis {
+    planner: Option<Planner>,
+    config: RampConfig,
+    flags: MotorFlags,
+    /// Half-steps mod 8 since the driver's home state.
+    phase: u8,
+    /// `m a` was asked: reset and disable once the homing move is over.
+    disable_when_idle: bool,
+    /// Step interrupt running (set by the board's timer, read by the logic).
+    pub running: bool,
+}
+
+/// Why a motor command cannot be carried out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionError {
+    /// The ramp parameters are invalid (zero rate, n_s > n_0, …).
+    BadRamp(PlanError),
+    /// The motor moves; the command needs it standing.
+    Moving,
+    /// A target outside the position range.
+    OutOfRange,
+    /// A fault switched the motor off.
+    Fault,
+}
+
+impl Axis {
+    /// A motor without a planner yet, switched off, full-step mode, at phase 0.
+    pub const NEW: Self = Self {
+        planner: None,
+        config: DEFAULT_RAMP,
+        flags: MotorFlags(0),
+        phase: 0,
+        disable_when_idle: false,
+        running: false,
+    };
+
+    /// The planner parameters of `config` in `half_step` mode.
+    ///
+    /// # Errors
+    /// [`PlanError`] for parameters the planner refuses.
+    pub fn params(config: &RampConfig) -> Params {
+        let profile = match config.profile {
+            RampProfile::Linear => Profile::Linear { accel_steps_per_s2: u32::from(config.accel) },
+            RampProfile::SCurve => Profile::SCurve { accel_steps_per_s2: u32::from(config.accel) },
+            RampProfile::Exponential => Profile::Exponential { tau_ms: config.accel },
+        };
+        Params {
+            profile,
+            start_stop_rate_steps_per_s: u32::from(config.start_rate_sps),
+            target_rate_steps_per_s: u32::from(config.max_rate_sps),
+            timer_hz: TIMER_HZ,
+        }
+    }
+
+    /// Builds the planner of `config` (slow: do it outside the step interrupt's lock).
+    ///
+    /// # Errors
+    /// [`MotionError::BadRamp`].
+    pub fn plan(config: &RampConfig) -> Result<Planner, MotionError> {
+        Planner::try_new(Self::params(config)).map_err(MotionError::BadRamp)
+    }
+
+    /// Installs a planner built by [`Axis::plan`] from `config`, keeping the position.
+    ///
+    /// # Errors
+    /// [`MotionError::Moving`] while a move runs.
+    pub fn install(&mut self, mut planner: Planner, config: RampConfig) -> Result<(), MotionError> {
+        if self.is_moving() {
+            return Err(MotionError::Moving);
+        }
+        planner.set_position(self.position_steps());
+        self.planner = Some(planner);
+        self.config = config;
+        Ok(())
+    }
+
+    /// Whether a move is running (a step is planned or the timer still steps).
+    #[must_use]
+    pub fn is_moving(&self) -> bool {
+        self.running || self.planner.as_ref().is_some_and(|p| !p.is_idle())
+    }
+
+    /// Position in steps of the current mode.
+    #[must_use]
+    pub fn position_steps(&self) -> i32 {
+        self.planner.as_ref().map_or(0, Planner::position_steps)
+    }
+
+    /// The driver's phase in half-steps (0 = home).
+    #[must_use]
+    pub const fn phase(&self) -> u8 {
+        self.phase
+    }
+
+    /// Half-step mode.
+    #[must_use]
+    pub const fn half_step(&self) -> bool {
+        self.flags.contains(MotorFlags::HALF_STEP)
+    }
+
+    /// The driver is enabled.
+    #[must_use]
+    pub const fn enabled(&self) -> bool {
+        self.flags.contains(MotorFlags::ENABLED)
+    }
+
+    /// The ramp parameters in use.
+    #[must_use]
+    pub const fn config(&self) -> RampConfig {
+        self.config
+    }
+
+    /// Half-steps per step of the current mode.
+    const fn phase_stride(&self) -> u8 {
+        if self.half_step() { 1 } else { 2 }
+    }
+
+    fn advance_phase(&mut self, direction: Direction) {
+        let stride = self.phase_stride();
+        self.phase = match direction {
+            Direction::Forward => self.phase.wrapping_add(stride),
+            Direction::Backward => self.phase.wrapping_add(PHASES - stride),
+        } % PHASES;
+    }
+
+    /// The step interrupt's call: the next step of the planned move, or `None` when the move
+    /// is over (the interrupt then stops). Constant time: the planner's walk and a phase
+    /// update.
+    pub fn next_step(&mut self) -> Option<StepOut> {
+        let step = self.planner.as_mut()?.next_interval();
+        match step {
+            Some(step) => {
+                self.advance_phase(step.direction);
+                Some(StepOut {
+                    interval_ticks: step.interval_ticks,
+                    direction: step.direction,
+                    phase: self.phase,
+                })
+            }
+            None => {
+                self.running = false;
+                None
+            }
+        }
+    }
+
+    /// Plans a move to `target_steps`; the board then starts the step timer.
+    ///
+    /// # Errors
+    /// [`MotionError::Fault`] when the motor is faulted.
+    pub fn move_to(&mut self, target_steps: i32) -> Result<(), MotionError> {
+        if self.flags.contains(MotorFlags::FAULT) {
+            return Err(MotionError::Fault);
+        }
+        self.disable_when_idle = false;
+        self.flags = self.flags.with(MotorFlags::ENABLED, true);
+        if let Some(planner) = self.planner.as_mut() {
+            planner.move_to(target_steps);
+        }
+        Ok(())
+    }
+
+    /// Decelerates to a stop.
+    pub fn stop(&mut self) {
+        if let Some(planner) = self.planner.as_mut() {
+            planner.stop();
+        }
+    }
+
+    /// One step in the set direction, outside the ramp (`m s`). Returns the phase after it.
+    ///
+    /// # Errors
+    /// [`MotionError::Moving`] during a move, [`MotionError::Fault`].
+    pub fn single_step(&mut self) -> Result<StepOut, MotionError> {
+        if self.is_moving() {
+            return Err(MotionError::Moving);
+        }
+        if self.flags.contains(MotorFlags::FAULT) {
+            return Err(MotionError::Fault);
+        }
+        let direction = if self.flags.contains(MotorFlags::RIGHT) {
+            Direction::Forward
+        } else {
+            Direction::Backward
+        };
+        let planner = self.planner.as_mut().ok_or(MotionError::BadRamp(PlanError::ZeroRate))?;
+        let position = planner.position_steps();
+        let next = match direction {
+            Direction::Forward => position.checked_add(1),
+            Direction::Backward => position.checked_sub(1),
+        }
+        .ok_or(MotionError::OutOfRange)?;
+        planner.set_position(next);
+        self.advance_phase(direction);
+        Ok(StepOut { interval_ticks: 0, direction, phase: self.phase })
+    }
+
+    /// Sets the direction of single steps.
+    pub fn set_right(&mut self, right: bool) {
+        self.flags = self.flags.with(MotorFlags::RIGHT, right);
+    }
+
+    /// Switches the driver on.
+    pub fn enable(&mut self) {
+        self.disable_when_idle = false;
+        self.flags = self.flags.with(MotorFlags::ENABLED, true);
+    }
+
+    /// `m a`: move to the driver's home state (the nearest phase 0), then let
+    /// [`Axis::finish_disable`] reset and disable it (seed §6.5.3: the calibration survives).
+    /// Returns whether a homing move was planned.
+    pub fn request_disable(&mut self) -> bool {
+        self.disable_when_idle = true;
+        if !self.enabled() || self.phase == 0 {
+            return false;
+        }
+        // Steps of the current mode to the nearest home state.
+        let stride = i32::from(self.phase_stride());
+        let forward = i32::from(PHASES - self.phase) / stride;
+        let backward = i32::from(self.phase) / stride;
+        let delta = if forward <= backward { forward } else { -backward };
+        let target = self.position_steps().saturating_add(delta);
+        if let Some(planner) = self.planner.as_mut() {
+            planner.move_to(target);
+        }
+        true
+    }
+
+    /// Whether a disable is due now (asked for, and standing).
+    #[must_use]
+    pub fn disable_due(&self) -> bool {
+        self.disable_when_idle && !self.is_moving() && self.enabled()
+    }
+
+    /// Marks the driver reset (phase 0) and disabled.
+    pub fn finish_disable(&mut self) {
+        self.disable_when_idle = false;
+        self.phase = 0;
+        self.flags = self.flags.with(MotorFlags::ENABLED, false);
+    }
+
+    /// Switches between full- and half-step mode, converting the position. A half-step
+    /// position between two full steps rounds toward zero; the phase tells the driver's state.
+    ///
+    /// # Errors
+    /// [`MotionError::Moving`].
+    pub fn set_half_step(&mut self, half: bool) -> Result<(), MotionError> {
+        if self.is_moving() {
+            return Err(MotionError::Moving);
+        }
+        if half == self.half_step() {
+            return Ok(());
+        }
+        let position = self.position_steps();
+        let converted = if half {
+            position.checked_mul(2).ok_or(MotionError::OutOfRange)?
+        } else {
+            position / 2
+        };
+        if let Some(planner) = self.planner.as_mut() {
+            planner.set_position(converted);
+        }
+        self.flags = self.flags.with(MotorFlags::HALF_STEP, half);
+        Ok(())
+    }
+
+    /// Makes the current position the zero position.
+    ///
+    /// # Errors
+    /// [`MotionError::Moving`].
+    pub fn zero(&mut self) -> Result<(), MotionError> {
+        if self.is_moving() {
+            return Err(MotionError::Moving);
+        }
+        if let Some(planner) = self.planner.as_mut() {
+            planner.set_position(0);
+        }
+        Ok(())
+    }
+
+    /// Latches a driver fault: the motor stops at once and is switched off.
+    pub fn latch_fault(&mut self) {
+        if let Some(planner) = self.planner.as_mut() {
+            let position = planner.position_steps();
+            planner.set_position(position);
+        }
+        self.flags = self.flags.with(MotorFlags::FAULT, true).with(MotorFlags::ENABLED, false);
+    }
+
+    /// The motor's state for the protocol (§4.6); `home` is the driver's HOME signal where
+    /// wired.
+    #[must_use]
+    pub fn status(&self, home: Option<bool>) -> MotorStatus {
+        let planner = self.planner.as_ref();
+        let home = home.unwrap_or(self.phase == 0);
+        MotorStatus {
+            flags: self
+                .flags
+                .with(MotorFlags::MOVING, self.is_moving())
+                .with(MotorFlags::HOME, home),
+            profile: self.config.profile,
+            position_steps: self.position_steps(),
+            target_steps: planner.map_or(0, Planner::target_steps),
+            interval_ticks: planner.and_then(Planner::current_interval_ticks).unwrap_or(0),
+        }
+    }
+}
+
+/// The head steps of `angle_cdeg`, rounded to the nearest step (halves up), for
+/// `steps_per_rev` steps per head revolution; `None` beyond `i32`.
+///
+/// # Rounding
+/// Half up. Exact: `steps_per_rev · angle` is formed in `i64` only for the division; the
+/// divisor 36 000 makes this a handful of 32-bit operations for the common range.
+#[must_use]
+pub fn steps_from_cdeg(angle_cdeg: i32, steps_per_rev: u32) -> Option<i32> {
+    // steps = angle · S / 36000, reduced: S / 36000 = (S / g) / (36000 / g).
+    let g = gcd(steps_per_rev, 36_000);
+    let numerator = i32::try_from(steps_per_rev / g).ok()?;
+    let denominator = i32::try_from(36_000 / g).ok()?;
+    let scaled = angle_cdeg.checked_mul(numerator)?;
+    // floor((2·scaled + d) / (2·d)): half up.
+    let twice = scaled.checked_mul(2)?.checked_add(denominator)?;
+    Some(twice.div_euclid(denominator.checked_mul(2)?))
+}
+
+/// The head angle of `steps`, rounded to the nearest hundredth of a degree (halves up).
+#[must_use]
+pub fn cdeg_from_steps(steps: i32, steps_per_rev: u32) -> Option<i32> {
+    let g = gcd(steps_per_rev, 36_000);
+    let numerator = i32::try_from(36_000 / g).ok()?;
+    let denominator = i32::try_from(steps_per_rev / g).ok()?;
+    let scaled = steps.checked_mul(numerator)?;
+    let twice = scaled.checked_mul(2)?.checked_add(denominator)?;
+    Some(twice.div_euclid(denominator.checked_mul(2)?))
+}
+
+const fn gcd(mut a: u32, mut b: u32) -> u32 {
+    while b != 0 {
+        let r = a % b;
+        a = b;
+        b = r;
+    }
+    if a == 0 { 1 } else { a }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seed_head_should_convert_angles_exactly() {
+        // 0.05625° per full step: 1.8° = 32 steps, 180° = 3200, −90° = −1600.
+        assert_eq!(steps_from_cdeg(180, HEAD_FULL_STEPS_PER_REV), Some(32));
+        assert_eq!(steps_from_cdeg(18_000, HEAD_FULL_STEPS_PER_REV), Some(3200));
+        assert_eq!(steps_from_cdeg(-9_000, HEAD_FULL_STEPS_PER_REV), Some(-1600));
+        assert_eq!(cdeg_from_steps(32, HEAD_FULL_STEPS_PER_REV), Some(180));
+        // 1 step = 5.625 cdeg: rounds half up to 6.
+        assert_eq!(cdeg_from_steps(1, HEAD_FULL_STEPS_PER_REV), Some(6));
+        assert_eq!(steps_from_cdeg(i32::MAX, HEAD_FULL_STEPS_PER_REV), None);
+    }
+
+    #[test]
+    fn disable_should_home_the_phase_first() {
+        let mut axis = Axis::NEW;
+        axis.install(Axis::plan(&DEFAULT_RAMP).unwrap(), DEFAULT_RAMP).unwrap();
+        axis.enable();
+        axis.set_right(true);
+        for _ in 0..3 {
+            axis.single_step().unwrap();
+        }
+        assert_eq!(axis.phase(), 6, "three full steps = six half-steps");
+        assert!(axis.request_disable());
+        let mut steps = 0;
+        while let Some(step) = axis.next_step() {
+            steps += 1;
+            assert_eq!(step.direction, Direction::Forward);
+        }
+        assert_eq!(steps, 1, "one full step forward reaches phase 0");
+        assert_eq!(axis.phase(), 0);
+        assert!(axis.disable_due());
+        axis.finish_disable();
+        assert!(!axis.enabled());
+        assert_eq!(axis.position_steps(), 4);
+    }
+
+    #[test]
+    fn bad_ramps_should_be_refused() {
+        let bad = RampConfig { start_rate_sps: 0, ..DEFAULT_RAMP };
+        assert!(matches!(Axis::plan(&bad), Err(MotionError::BadRamp(_))));
+        let inverted = RampConfig { start_rate_sps: 900, max_rate_sps: 100, ..DEFAULT_RAMP };
+        assert!(matches!(
+            Axis::plan(&inverted),
+            Err(MotionError::BadRamp(PlanError::StartRateAboveTarget))
+        ));
+    }
+}
