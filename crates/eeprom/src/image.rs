@@ -393,9 +393,13 @@ impl CompiledImage {
         let weights =
             hidden.weight_bytes().zip(output.weight_bytes()).ok_or(ImageError::LengthMismatch)?;
         let weights_start = COMPILED_PREFIX_BYTES;
-        let pieces_start = weights_start + usize::from(weights.0) + usize::from(weights.1);
+        // Each term is below 2^16 (the weights of at most 32 × 32 i16): no sum can overflow.
+        let pieces_start = weights_start
+            .saturating_add(usize::from(weights.0))
+            .saturating_add(usize::from(weights.1));
         let len = usize::from(read_u16(&head[field::LENGTH]));
-        if pieces_start + usize::from(pieces) * PIECE_BYTES + CRC_BYTES != len {
+        let pieces_bytes = usize::from(pieces).saturating_mul(PIECE_BYTES);
+        if pieces_start.saturating_add(pieces_bytes).saturating_add(CRC_BYTES) != len {
             return Err(ImageError::LengthMismatch);
         }
         Ok(Self {

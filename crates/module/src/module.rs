@@ -501,8 +501,7 @@ impl State {
         distances: bool,
         out: &mut [u8; emr_proto::MAX_PAYLOAD],
     ) {
-        let mut number = 1;
-        for pair in out.chunks_exact_mut(2) {
+        for (number, pair) in (1..).zip(out.chunks_exact_mut(2)) {
             let value = match SensorId::new(number) {
                 Some(sensor) if distances => {
                     self.distance(board, sensor).map_or(0, |d| d.distance_mm)
@@ -511,7 +510,6 @@ impl State {
                 None => 0,
             };
             pair.copy_from_slice(&value.to_le_bytes());
-            number += 1;
         }
     }
 

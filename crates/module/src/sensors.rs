@@ -122,13 +122,13 @@ pub fn sample<B: Board>(board: &mut B, input: u8) -> Result<u16, ReadError> {
 pub fn median<B: Board>(board: &mut B, input: u8, samples: u8) -> Result<(u16, bool), ReadError> {
     let mut values = [0u16; 15];
     let count = usize::from(samples.clamp(1, 15));
-    for slot in 0..count {
-        if slot > 0 {
+    let values = &mut values[..count];
+    for (taken, slot) in values.iter_mut().enumerate() {
+        if taken > 0 {
             board.delay_us(SAMPLE_SPACING_US);
         }
-        values[slot] = sample(board, input)?;
+        *slot = sample(board, input)?;
     }
-    let values = &mut values[..count];
     // Insertion sort: at most 15 values, and far smaller code than the library's sort.
     for i in 1..values.len() {
         let mut j = i;

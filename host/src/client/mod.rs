@@ -574,7 +574,8 @@ mod tests {
     #[test]
     fn scanner_should_surface_the_modules_error_code() {
         let mut scanner = Scanner::new(Loopback::new());
-        let error = scanner.adc(SensorId::HEAD).unwrap_err();
-        assert_eq!(error.code(), Some(ErrorCode::NotImplemented));
+        // Input 9 is on a PCF8591 that the reference board does not have.
+        let error = scanner.adc(SensorId::new(9).unwrap()).unwrap_err();
+        assert_eq!(error.code(), Some(ErrorCode::HardwareFault));
     }
 }
