@@ -9,8 +9,10 @@ use heapless::Deque;
 
 use crate::chip;
 
-/// Receive buffer: one full frame (72 bytes on the wire) plus slack for the next one's start.
-pub const RX_CAPACITY: usize = 96;
+/// Receive buffer. The main loop drains it into the frame decoder byte by byte, so it only has
+/// to hold what arrives while a request executes: the host waits for each response, so that is
+/// little; a flood beyond it is counted as overruns (protocol §4.4) and the frame discarded.
+pub const RX_CAPACITY: usize = 48;
 
 static RX: Mutex<RefCell<Deque<u8, RX_CAPACITY>>> = Mutex::new(RefCell::new(Deque::new()));
 static OVERRUNS: Mutex<Cell<u16>> = Mutex::new(Cell::new(0));

@@ -20,8 +20,9 @@ use emr_mlp::{Output, PiecewiseLinear};
 use emr_proto::SlotState;
 use emr_proto::crc::Crc16;
 
-/// Linear pieces a compiled converter holds (12 bytes each in RAM).
-pub const MAX_PIECES: usize = 12;
+/// Linear pieces a compiled converter holds (12 bytes each in RAM): a 1 → 8 → 1 network, the
+/// largest the trainer makes for the 20–150 cm head sensor, has at most 9.
+pub const MAX_PIECES: usize = 9;
 /// Bytes the streamed check reads at a time.
 const CHUNK: usize = 32;
 

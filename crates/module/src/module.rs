@@ -40,15 +40,13 @@ pub struct Identity {
 /// transport, such as I²C). It answers every request with exactly one response and never
 /// panics, whatever the bytes.
 ///
-/// The receive buffer, the response buffer and a payload scratch buffer live here, not on the
-/// stack: on the AVR a stack frame beyond 63 bytes makes every access to it several
-/// instructions long.
+/// The receive buffer and the response buffer live here, not on the stack: on the AVR a stack
+/// frame beyond 63 bytes makes every access to it several instructions long. Long payloads
+/// (EEPROM bytes, the 32 readings) are written straight into the response buffer.
 #[derive(Debug, Clone)]
 pub struct Module {
     decoder: cobs::Decoder<MAX_FRAME_LEN>,
     reply: Reply,
-    /// Payload bytes a response borrows (EEPROM data, the 32 values of `y` and `d`).
-    scratch: [u8; emr_proto::MAX_PAYLOAD],
     state: State,
 }
 
@@ -92,7 +90,6 @@ impl Module {
         Self {
             decoder: cobs::Decoder::new(),
             reply: Reply { buffer: [0; MAX_FRAME_LEN], len: 0, answered: None },
-            scratch: [0; emr_proto::MAX_PAYLOAD],
             state: State {
                 identity,
                 state: ModuleState::Starting,
@@ -177,13 +174,7 @@ impl Module {
         let counters = &mut self.state.counters;
         let refusal = match self.decoder.push(byte)? {
             Decoded::Frame(raw) => {
-                return Some(handle(
-                    &mut self.state,
-                    &mut self.reply,
-                    &mut self.scratch,
-                    raw,
-                    board,
-                ));
+                return Some(handle(&mut self.state, &mut self.reply, raw, board));
             }
             Decoded::Discarded { error, head } => {
                 let code = match error {
@@ -211,7 +202,7 @@ impl Module {
     /// Handles one raw frame (COBS removed) from any transport; returns the raw response to send,
     /// or `None` when the frame cannot be answered (too short to carry a sequence number).
     pub fn handle_frame<B: Board>(&mut self, raw: &[u8], board: &mut B) -> Option<&[u8]> {
-        if handle(&mut self.state, &mut self.reply, &mut self.scratch, raw, board) {
+        if handle(&mut self.state, &mut self.reply, raw, board) {
             Some(self.last_response())
         } else {
             None
@@ -242,13 +233,7 @@ impl Module {
 }
 
 /// Answers one raw frame into `reply`; false when it cannot be answered.
-fn handle<B: Board>(
-    state: &mut State,
-    reply: &mut Reply,
-    scratch: &mut [u8; emr_proto::MAX_PAYLOAD],
-    raw: &[u8],
-    board: &mut B,
-) -> bool {
+fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mut B) -> bool {
     let counters = &mut state.counters;
     match RequestFrame::parse(raw) {
         Ok(frame) => {
@@ -258,8 +243,13 @@ fn handle<B: Board>(
                 // A retransmission: the response is still in the buffer (protocol §2.2).
                 return true;
             }
-            let outcome = state.execute(frame.request, board, scratch);
-            reply.build(&mut state.counters, frame.seq, frame.request.opcode(), outcome);
+            let op = frame.request.opcode();
+            match state.execute(frame.request, board, reply.payload()) {
+                Answer::Message(outcome) => {
+                    reply.build(&mut state.counters, frame.seq, op, outcome)
+                }
+                Answer::InPlace(len) => reply.finish_in_place(frame.seq, op, len),
+            }
             reply.answered = Some((frame.seq, crc));
         }
         Err(refusal) => {
@@ -278,7 +268,37 @@ fn handle<B: Board>(
     true
 }
 
+/// What [`State::execute`] answers.
+enum Answer {
+    /// A response to emit.
+    Message(Result<Response<'static>, ErrorReply>),
+    /// A successful response whose payload of this many bytes is already in the response
+    /// buffer ([`Reply::payload`]).
+    InPlace(usize),
+}
+
+impl From<Result<Response<'static>, ErrorReply>> for Answer {
+    fn from(outcome: Result<Response<'static>, ErrorReply>) -> Self {
+        Self::Message(outcome)
+    }
+}
+
 impl Reply {
+    /// The payload area of the response buffer.
+    fn payload(&mut self) -> &mut [u8; emr_proto::MAX_PAYLOAD] {
+        let area = self.buffer.get_mut(3..3 + emr_proto::MAX_PAYLOAD);
+        // The buffer holds 3 header bytes, the largest payload and the CRC.
+        const _: () = assert!(MAX_FRAME_LEN >= 3 + emr_proto::MAX_PAYLOAD + 2);
+        match area.and_then(|a| <&mut [u8; emr_proto::MAX_PAYLOAD]>::try_from(a).ok()) {
+            Some(area) => area,
+            None => unreachable!("the frame buffer has room for the largest payload"),
+        }
+    }
+
+    fn finish_in_place(&mut self, seq: u8, op: u8, len: usize) {
+        self.len = emr_proto::frame::finish_in_place(&mut self.buffer, seq, op, len).unwrap_or(0);
+    }
+
     fn refuse(&mut self, counters: &mut FaultReport, refusal: Refusal) {
         self.build(counters, refusal.seq, refusal.op, Err(refusal.reply));
         self.answered = None;
@@ -312,14 +332,14 @@ impl Reply {
 }
 
 impl State {
-    fn execute<'s, B: Board>(
+    fn execute<B: Board>(
         &mut self,
         request: Request<'_>,
         board: &mut B,
-        scratch: &'s mut [u8; emr_proto::MAX_PAYLOAD],
-    ) -> Result<Response<'s>, ErrorReply> {
+        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+    ) -> Answer {
         self.expire_unlock(board.now_ms());
-        match request {
+        let outcome = match request {
             Request::Status => Ok(Response::Status(self.status(board))),
             Request::Faults => {
                 let report = self.counters;
@@ -334,19 +354,16 @@ impl State {
                 self.raw_reading(board, sensor).map(|raw| Response::Adc { raw })
             }
             Request::Distance(sensor) => self.distance(board, sensor).map(Response::Distance),
-            Request::AllAdc => {
-                self.sweep(board, false, scratch);
-                Ok(Response::AllAdc(input_values(scratch)))
-            }
-            Request::AllDistances => {
-                self.sweep(board, true, scratch);
-                Ok(Response::AllDistances(input_values(scratch)))
+            Request::AllAdc | Request::AllDistances => {
+                self.sweep(board, request == Request::AllDistances, payload);
+                return Answer::InPlace(emr_proto::InputValues::LEN);
             }
             Request::EepromRead { address, len } => {
-                let data =
-                    scratch.get_mut(..usize::from(len)).ok_or(ErrorReply::bad_argument(2))?;
-                self.eeprom_read(board, address, data)?;
-                Ok(Response::EepromData(data))
+                let data = &mut payload[..usize::from(len).min(emr_proto::MAX_PAYLOAD)];
+                match self.eeprom_read(board, address, data) {
+                    Ok(()) => return Answer::InPlace(data.len()),
+                    Err(reply) => Err(reply),
+                }
             }
             Request::Unlock => {
                 self.unlocked_until_ms = Some(board.now_ms().wrapping_add(UNLOCK_MS));
@@ -366,7 +383,8 @@ impl State {
             | Request::Grid { .. }
             | Request::Power(_)
             | Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
-        }
+        };
+        Answer::Message(outcome)
     }
 
     fn status<B: Board>(&self, board: &mut B) -> Status {
@@ -660,11 +678,7 @@ fn eeprom_fault(error: &EepromError) -> ErrorReply {
     ErrorReply::new(ErrorCode::HardwareFault, source as u8)
 }
 
-fn input_values(bytes: &[u8; emr_proto::MAX_PAYLOAD]) -> emr_proto::InputValues<'_> {
-    emr_proto::InputValues::from_array(bytes)
-}
-
-// The scratch buffer is exactly the 64 bytes of 32 values.
+// The payload area holds exactly the 64 bytes of 32 values.
 const _: () = assert!(emr_proto::InputValues::LEN == emr_proto::MAX_PAYLOAD);
 
 impl State {

@@ -286,6 +286,29 @@ impl<'a> ResponseFrame<'a> {
     }
 }
 
+/// Completes a successful response whose payload is already in `buffer` at bytes
+/// 3 … 3 + `payload_len`: writes the header before it and the CRC after it, and returns the
+/// frame's length. The bytes are those [`ResponseFrame::emit`] writes for the same payload; a
+/// small-RAM sender reads the payload (EEPROM bytes, 32 readings) straight into its frame
+/// buffer this way.
+///
+/// # Errors
+/// [`BufferTooSmall`] when the payload is longer than [`MAX_PAYLOAD`] or `buffer` cannot hold
+/// the frame.
+pub fn finish_in_place(
+    buffer: &mut [u8],
+    seq: u8,
+    op: u8,
+    payload_len: usize,
+) -> Result<usize, BufferTooSmall> {
+    if payload_len > MAX_PAYLOAD {
+        return Err(BufferTooSmall);
+    }
+    let header = buffer.get_mut(..field::STATUS + 1).ok_or(BufferTooSmall)?;
+    header.copy_from_slice(&[seq, op | RESPONSE_BIT, 0]);
+    append_crc(buffer, field::STATUS + 1 + payload_len)
+}
+
 fn append_crc(buffer: &mut [u8], len: usize) -> Result<usize, BufferTooSmall> {
     let crc = crc16(buffer.get(..len).ok_or(BufferTooSmall)?);
     let end = len.checked_add(field::CRC_LEN).ok_or(BufferTooSmall)?;
@@ -371,6 +394,20 @@ mod tests {
         let len = frame.emit(&mut buffer).unwrap();
         assert_eq!(&buffer[..5], &[200, 0xE1, 0, 0xFF, 0x03]);
         assert_eq!(ResponseFrame::parse(&buffer[..len]), Ok(frame));
+    }
+
+    #[test]
+    fn in_place_response_should_equal_the_emitted_one() {
+        let payload = [1, 2, 3, 0, 5];
+        let mut emitted = [0u8; MAX_FRAME_LEN];
+        let len = ResponseFrame { seq: 4, op: b'x', outcome: Ok(Response::EepromData(&payload)) }
+            .emit(&mut emitted)
+            .unwrap();
+        let mut in_place = [0u8; MAX_FRAME_LEN];
+        in_place[3..8].copy_from_slice(&payload);
+        assert_eq!(finish_in_place(&mut in_place, 4, b'x', 5), Ok(len));
+        assert_eq!(&in_place[..len], &emitted[..len]);
+        assert_eq!(finish_in_place(&mut in_place, 4, b'x', MAX_PAYLOAD + 1), Err(BufferTooSmall));
     }
 
     #[test]
