@@ -47,7 +47,7 @@
 //! Bresenham accumulator (adding `r`, modulo `L`) wraps; walking backwards undoes exactly that,
 //! so up and down are bit-for-bit mirror images.
 
-use crate::table::build;
+use crate::table::{Segment, build};
 use crate::{Params, PlanError};
 
 /// Which way a step turns the motor.
@@ -97,24 +97,6 @@ impl SpeedLimit {
     pub fn ramp_index(self) -> u16 {
         self.ramp_index
     }
-}
-
-/// Reads a table entry; out of range reads 0 rather than panicking.
-fn entry<const POINTS: usize>(values: &[u16; POINTS], index: usize) -> u16 {
-    values.get(index).copied().unwrap_or(0)
-}
-
-/// What the per-step walk needs of one segment of the table, from support point `i` to `i+1`.
-///
-/// The entry of the last support point holds only its `start` (`J`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-struct Segment {
-    /// `k_i`: ramp index where the segment starts, strictly increasing from 0.
-    start: u16,
-    /// `q = D / L` with `D = c_i − c_{i+1}` and `L = k_{i+1} − k_i`.
-    quotient: u16,
-    /// `r = D mod L`.
-    remainder: u16,
 }
 
 /// What the current part of the plan does per step.
@@ -221,22 +203,9 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// Some tens of evaluations of the profile with `u64` arithmetic (see the crate docs for
     /// measured numbers). Not for an interrupt handler.
     pub fn try_new(params: Params) -> Result<Self, PlanError> {
-        let table = build::<POINTS>(&params)?;
-        let last_point = table.count.saturating_sub(1);
         let mut segments = [Segment::default(); POINTS];
-        for (index, segment) in segments.iter_mut().enumerate().take(table.count) {
-            let next = index.wrapping_add(1);
-            segment.start = entry(&table.steps, index);
-            if next < table.count {
-                let drop =
-                    entry(&table.intervals, index).saturating_sub(entry(&table.intervals, next));
-                let length = entry(&table.steps, next).saturating_sub(segment.start);
-                // The table's steps are strictly increasing, so `length >= 1`.
-                segment.quotient = drop.checked_div(length).unwrap_or(0);
-                segment.remainder = drop.checked_rem(length).unwrap_or(0);
-            }
-        }
-        let start_interval = entry(&table.intervals, 0);
+        let ends = build(&params, &mut segments)?;
+        let start_interval = ends.start_interval;
         let mut planner = Self {
             phase: Phase::Rest,
             segment: 0,
@@ -252,12 +221,12 @@ impl<const POINTS: usize> Planner<POINTS> {
             headroom: 0,
             segment_start: 0,
             segment_end: 0,
-            level_cap: entry(&table.steps, last_point),
+            level_cap: segments.get(usize::from(ends.last_point)).map_or(0, |point| point.start),
             start_interval,
-            cruise_interval: entry(&table.intervals, last_point),
+            cruise_interval: ends.cruise_interval,
             accelerate_steps: 0,
             decelerate_steps: 0,
-            last_point: u8::try_from(last_point).map_err(|_| PlanError::TooManySupportPoints)?,
+            last_point: ends.last_point,
             cruise_steps: 0,
             target: 0,
             timer_hz: params.timer_hz,
