@@ -49,7 +49,14 @@ pub trait SerialLink {
 /// - [`System::feed_watchdog`] MUST be cheap; the logic calls it at least every 100 ms.
 /// - [`System::delay_us`] MUST wait at least `us` microseconds (interrupts keep running) and
 ///   SHOULD not wait much longer; [`System::now_ms`] advances meanwhile.
+/// - [`System::idle`] MUST put the MCU in its idle sleep until the next interrupt (a received
+///   byte, the millisecond tick, a step); [`System::asleep_ms`] MUST count the milliseconds
+///   spent there since start-up.
 pub trait System {
+    /// Sleeps until the next interrupt.
+    fn idle(&mut self);
+    /// Milliseconds spent in [`System::idle`] since start-up.
+    fn asleep_ms(&mut self) -> u32;
     /// Milliseconds since start-up.
     fn now_ms(&mut self) -> u32;
     /// Busy-waits.
@@ -114,6 +121,8 @@ pub trait Motors {
 /// The I²C bus is [`embedded_hal::i2c::I2c`]: the EEPROM and the PCF8591 converters sit on it,
 /// with the module as the bus master.
 pub trait Board: System + Sensors + Motors {
+    /// The sine table the local map uses (in flash on the AVR: the table is 362 bytes).
+    type Sine: emr_localmap::SineTable;
     /// The serial link to the host.
     type Link: SerialLink;
     /// The I²C bus, module as master.
@@ -123,4 +132,6 @@ pub trait Board: System + Sensors + Motors {
     fn link(&mut self) -> &mut Self::Link;
     /// The I²C bus.
     fn bus(&mut self) -> &mut Self::Bus;
+    /// The sine table.
+    fn sine(&self) -> Self::Sine;
 }

@@ -36,6 +36,7 @@ pub mod convert;
 pub mod eeprom;
 mod module;
 pub mod motion;
+pub mod scan;
 pub mod sensors;
 #[cfg(feature = "testing")]
 pub mod testing;

@@ -1,6 +1,6 @@
 //! The command loop: frames in, exactly one response out for each request.
 
-use emr_eeprom::{Directory, EepromRead};
+use emr_eeprom::{Directory, EepromRead, EepromWrite};
 use emr_mlp::Output;
 use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
@@ -15,6 +15,7 @@ use crate::board::{Board, SerialLink};
 use crate::convert::{Converter, ImageFault, adc_kind_of, warm_up_ms};
 use crate::eeprom::{Eeprom, EepromError};
 use crate::motion::{self, Axis, HEAD_FULL_STEPS_PER_REV, MotionError, steps_from_cdeg};
+use crate::scan::{self, Phase, Scan, StoredSamples};
 use crate::sensors::{self, ReadError, Supply};
 
 /// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
@@ -81,6 +82,10 @@ struct State {
     supply: Supply,
     /// EEPROM writes are allowed until this time (protocol §3.12).
     unlocked_until_ms: Option<u32>,
+    /// The scan.
+    scan: Scan,
+    /// Per motor: accumulated enabled milliseconds, and since when it is enabled.
+    motor_on: [(u32, Option<u32>); 2],
 }
 
 impl Module {
@@ -113,6 +118,8 @@ impl Module {
                 cached: Converter::NONE,
                 supply: Supply::new(),
                 unlocked_until_ms: None,
+                scan: Scan::NEW,
+                motor_on: [(0, None); 2],
             },
         }
     }
@@ -152,6 +159,7 @@ impl Module {
     pub fn poll<B: Board>(&mut self, board: &mut B) {
         board.feed_watchdog();
         self.state.motor_tasks(board);
+        self.state.scan_tick(board);
         let overruns = board.link().take_overruns();
         let counters = &mut self.state.counters;
         counters.rx_overruns = counters.rx_overruns.saturating_add(overruns);
@@ -339,6 +347,9 @@ impl State {
         payload: &mut [u8; emr_proto::MAX_PAYLOAD],
     ) -> Answer {
         self.expire_unlock(board.now_ms());
+        if self.scan.running() && !allowed_while_scanning(&request) {
+            return Answer::Message(Err(ErrorReply::new(ErrorCode::Busy, opcode::SCAN)));
+        }
         let outcome = match request {
             Request::Status => Ok(Response::Status(self.status(board))),
             Request::Faults => {
@@ -375,14 +386,22 @@ impl State {
                 self.commit_image(board, bank, model, inputs, flags)
             }
             Request::Motor(motor, command) => self.motor(board, motor, command),
+            Request::Scan => self.start_scan(board).map(Response::ScanStarted),
+            Request::GetScanConfig => Ok(Response::ScanConfig(self.scan.config)),
+            Request::SetScanConfig(config) => {
+                self.set_scan_config(config).map(Response::ScanConfig)
+            }
+            Request::Ranges { first } => match self.ranges(board, first, payload) {
+                Ok(len) => return Answer::InPlace(len),
+                Err(reply) => Err(reply),
+            },
+            Request::Grid { kind, offset } => match self.grid(board, kind, offset, payload) {
+                Ok(len) => return Answer::InPlace(len),
+                Err(reply) => Err(reply),
+            },
+            Request::Power(command) => self.power(board, command).map(Response::Power),
             // Valid requests whose part of the module is not built yet.
-            Request::Scan
-            | Request::GetScanConfig
-            | Request::SetScanConfig(_)
-            | Request::Ranges { .. }
-            | Request::Grid { .. }
-            | Request::Power(_)
-            | Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
+            Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
         };
         Answer::Message(outcome)
     }
@@ -390,10 +409,10 @@ impl State {
     fn status<B: Board>(&self, board: &mut B) -> Status {
         let moving = board.with_axis(MotorId::One, |a| a.is_moving())
             || board.with_axis(MotorId::Two, |a| a.is_moving());
-        let state = if self.state == ModuleState::Ready && moving {
-            ModuleState::Moving
-        } else {
-            self.state
+        let state = match self.state {
+            ModuleState::Ready if self.scan.running() => ModuleState::Scanning,
+            ModuleState::Ready if moving => ModuleState::Moving,
+            other => other,
         };
         Status {
             protocol_version: PROTOCOL_VERSION,
@@ -401,10 +420,12 @@ impl State {
             mcu: self.identity.mcu,
             state,
             reset_cause: self.reset_cause,
-            flags: self.flags,
+            flags: self.flags.with(StatusFlags::SCAN_AVAILABLE, self.scan.available),
             uptime_ms: board.now_ms().wrapping_sub(self.started_ms),
             last_error: self.counters.last_error[0],
             slots: self.slots,
+            scan_points: if self.scan.available { self.scan.stored } else { 0 },
+            scan_ms: self.scan.last_ms,
         }
     }
 }
@@ -795,5 +816,439 @@ const fn motor_fault_source(motor: MotorId) -> u8 {
     match motor {
         MotorId::One => FaultSource::Motor1 as u8,
         MotorId::Two => FaultSource::Motor2 as u8,
+    }
+}
+
+/// The requests a running scan does not refuse as busy (protocol §3.1).
+fn allowed_while_scanning(request: &Request<'_>) -> bool {
+    matches!(
+        request,
+        Request::Status
+            | Request::Faults
+            | Request::Power(emr_proto::PowerCommand::Query)
+            | Request::Motor(_, MotorCommand::Stop | MotorCommand::Query)
+            | Request::GetScanConfig
+    )
+}
+
+impl State {
+    /// The head sensor's input, converter model and the sensor's maximum range.
+    fn head_model(&self) -> u8 {
+        self.directory
+            .and_then(|(d, _)| d.bank_of(SensorId::HEAD.number()))
+            .and_then(|bank| self.banks.get(usize::from(bank)))
+            .map_or(0, |&(_, model)| model)
+    }
+
+    fn check_scan_config<B: Board>(
+        &self,
+        config: &emr_proto::ScanConfig,
+        board: &B,
+    ) -> Result<(), ErrorReply> {
+        if config.points() > scan::MAX_POINTS {
+            return Err(ErrorReply::bad_argument(2));
+        }
+        let max_range = scan::max_range_mm(self.head_model());
+        if scan::rasteriser(config, max_range, board.sine()).is_none() {
+            return Err(ErrorReply::bad_argument(6));
+        }
+        Ok(())
+    }
+
+    fn set_scan_config(
+        &mut self,
+        config: emr_proto::ScanConfig,
+    ) -> Result<emr_proto::ScanConfig, ErrorReply> {
+        // The size check needs the sine table's type only; the reference table has the same
+        // geometry as every other.
+        if config.points() > scan::MAX_POINTS {
+            return Err(ErrorReply::bad_argument(2));
+        }
+        let max_range = scan::max_range_mm(self.head_model());
+        if scan::rasteriser(&config, max_range, emr_localmap::BuiltinSineTable).is_none() {
+            return Err(ErrorReply::bad_argument(6));
+        }
+        self.scan.config = config;
+        Ok(config)
+    }
+
+    /// Steps per head revolution of motor 1 in its current mode.
+    fn head_steps_per_rev<B: Board>(board: &mut B) -> u32 {
+        let half = board.with_axis(MotorId::One, |a| a.half_step());
+        if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV }
+    }
+
+    /// `e`: starts a scan with the configuration in force (protocol §3.4).
+    fn start_scan<B: Board>(
+        &mut self,
+        board: &mut B,
+    ) -> Result<emr_proto::ScanStarted, ErrorReply> {
+        let config = self.scan.config;
+        self.check_scan_config(&config, board)?;
+        if board.with_axis(MotorId::One, |a| a.is_moving()) {
+            return Err(ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1));
+        }
+        let per_rev = Self::head_steps_per_rev(board);
+        let model = self.head_model();
+        let start = steps_from_cdeg(i32::from(config.start_cdeg), per_rev)
+            .ok_or(ErrorReply::bad_argument(4))?;
+        let segment = steps_from_cdeg(i32::from(config.step_cdeg), per_rev).unwrap_or(1).max(1);
+        let ramp = board.with_axis(MotorId::One, |a| a.config());
+        let points = config.points();
+        // Continuous mode: one segment per measuring cycle, and a run-up so that the head passes
+        // the first angle at that rate.
+        let cycle_us = scan::cycle_us(model);
+        let sweep_sps = u32::try_from(segment).unwrap_or(1).saturating_mul(1_000_000) / cycle_us;
+        let estimate_ms = match config.mode {
+            emr_proto::ScanMode::StepAndMeasure => {
+                let move_ms = u32::try_from(segment).unwrap_or(0) * 1000
+                    / u32::from(ramp.start_rate_sps.max(1));
+                u32::from(points) * (u32::from(scan::settle_ms(model)) + move_ms)
+            }
+            emr_proto::ScanMode::Continuous => u32::from(points) * cycle_us / 1000 + 200,
+        };
+        let first_target = match config.mode {
+            emr_proto::ScanMode::StepAndMeasure => start,
+            emr_proto::ScanMode::Continuous => {
+                let sweep = emr_proto::RampConfig {
+                    max_rate_sps: u16::try_from(sweep_sps).unwrap_or(u16::MAX),
+                    start_rate_sps: ramp
+                        .start_rate_sps
+                        .min(u16::try_from(sweep_sps).unwrap_or(u16::MAX)),
+                    ..ramp
+                };
+                let planner = Axis::plan(&sweep).map_err(|_| ErrorReply::bad_argument(3))?;
+                board
+                    .with_axis(MotorId::One, |axis| axis.install(planner, ramp))
+                    .map_err(|_| ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1))?;
+                // Run up over the ramp's length plus a segment before the first angle.
+                let run_up = board.with_axis(MotorId::One, |a| a.ramp_steps()) + segment;
+                start - run_up
+            }
+        };
+        board
+            .with_axis(MotorId::One, |axis| axis.move_to(first_target))
+            .map_err(|_| ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Motor1 as u8))?;
+        self.drive(board, MotorId::One);
+        board.start_steps(MotorId::One);
+        self.supply.select(board, Some(sensors::power_line(SensorId::HEAD.number())));
+        self.scan.phase = Phase::ToStart;
+        self.scan.stored = 0;
+        self.scan.available = false;
+        self.scan.taken_with = config;
+        self.scan.started_ms = board.now_ms();
+        Ok(emr_proto::ScanStarted {
+            points,
+            estimate_ms,
+            seed_formula_ms: scan::seed_formula_ms(&config),
+        })
+    }
+
+    /// Advances a running scan; called every turn of the main loop.
+    fn scan_tick<B: Board>(&mut self, board: &mut B) {
+        let now = board.now_ms();
+        let config = self.scan.taken_with;
+        let standing = !board.with_axis(MotorId::One, |a| a.is_moving());
+        let model = self.head_model();
+        self.scan.phase = match self.scan.phase {
+            Phase::Idle => return,
+            Phase::ToStart if !standing => return,
+            Phase::ToStart => {
+                // The acquisition starts: the scan time counts from here (docs/scanning.md).
+                self.scan.started_ms = now;
+                match config.mode {
+                    emr_proto::ScanMode::StepAndMeasure => Phase::Settling {
+                        index: 0,
+                        until_ms: now.wrapping_add(u32::from(scan::settle_ms(model))),
+                    },
+                    emr_proto::ScanMode::Continuous => {
+                        let per_rev = Self::head_steps_per_rev(board);
+                        let end = steps_from_cdeg(self.scan.point_cdeg(config.points()), per_rev)
+                            .unwrap_or(0);
+                        let _ = board.with_axis(MotorId::One, |axis| axis.move_to(end));
+                        board.start_steps(MotorId::One);
+                        Phase::Sweeping { index: 0, base_ms: now }
+                    }
+                }
+            }
+            Phase::Moving { index } if standing => Phase::Settling {
+                index,
+                until_ms: now.wrapping_add(u32::from(scan::settle_ms(model))),
+            },
+            Phase::Moving { .. } => return,
+            Phase::Settling { index, until_ms } => {
+                if now.wrapping_sub(until_ms) > u32::MAX / 2 {
+                    return; // not yet
+                }
+                let angle = self.scan.point_cdeg(index);
+                self.take_sample(board, index, angle);
+                let next = index + 1;
+                if next < config.points() {
+                    let per_rev = Self::head_steps_per_rev(board);
+                    let target = steps_from_cdeg(self.scan.point_cdeg(next), per_rev).unwrap_or(0);
+                    let _ = board.with_axis(MotorId::One, |axis| axis.move_to(target));
+                    board.start_steps(MotorId::One);
+                    Phase::Moving { index: next }
+                } else {
+                    self.finish_scan(board)
+                }
+            }
+            Phase::Sweeping { index, base_ms } => {
+                let cycle_us = scan::cycle_us(model);
+                let per_rev = Self::head_steps_per_rev(board);
+                let (position, rate) =
+                    board.with_axis(MotorId::One, |a| (a.position_steps(), a.rate_sps()));
+                // A reading is the last measurement's: its middle was half a cycle plus the
+                // output delay ago (docs/scanning.md), and the head turned on meanwhile. At most
+                // 65,535 steps/s times 30 ms: the product fits u32.
+                let lag_steps =
+                    i32::try_from(rate * ((cycle_us / 2 + 5000) / 100) / 10_000).unwrap_or(0);
+                let base_ms = if index == 0 {
+                    // The first sample when the measurement behind it was centred on the first
+                    // angle; the following ones one measuring cycle apart.
+                    let start = steps_from_cdeg(i32::from(config.start_cdeg), per_rev).unwrap_or(0);
+                    if position < start + lag_steps && !standing {
+                        return;
+                    }
+                    now
+                } else {
+                    let due_ms = base_ms.wrapping_add(u32::from(index) * cycle_us / 1000);
+                    if now.wrapping_sub(due_ms) > u32::MAX / 2 {
+                        return;
+                    }
+                    base_ms
+                };
+                if index == 0 {
+                    self.scan.started_ms = now;
+                }
+                let angle = motion::cdeg_from_steps(position - lag_steps, per_rev).unwrap_or(0);
+                self.take_sample(board, index, angle);
+                let next = index + 1;
+                if next < config.points() && !standing {
+                    Phase::Sweeping { index: next, base_ms }
+                } else {
+                    board.with_axis(MotorId::One, Axis::stop);
+                    self.finish_scan(board)
+                }
+            }
+            Phase::Returning if standing => {
+                self.restore_ramp(board);
+                Phase::Idle
+            }
+            Phase::Returning => return,
+        };
+    }
+
+    /// Measures the head sensor now and stores sample `index` at `angle_cdeg`.
+    fn take_sample<B: Board>(&mut self, board: &mut B, index: u16, angle_cdeg: i32) {
+        let samples = self.scan.taken_with.samples;
+        let warm_up = self.warm_up_of(SensorId::HEAD);
+        self.supply.ready(board, SensorId::HEAD.number(), warm_up);
+        let (range_mm, quality) = match sensors::median(board, SensorId::HEAD.number(), samples) {
+            Ok((raw, noisy)) => {
+                let quality = Quality(0).with(Quality::NOISY, noisy);
+                match self.converter(board, SensorId::HEAD) {
+                    Ok(Some(converter)) => match converter.convert(raw) {
+                        Output::InRange { distance_mm } => (distance_mm, quality),
+                        Output::OutOfRange => (0, quality.with(Quality::OUT_OF_RANGE, true)),
+                    },
+                    _ => {
+                        (0, quality.with(Quality::NO_IMAGE, true).with(Quality::OUT_OF_RANGE, true))
+                    }
+                }
+            }
+            Err(_) => (0, Quality::FAULTY.with(Quality::OUT_OF_RANGE, true)),
+        };
+        let angle_cdeg = emr_localmap::normalise_cdeg(
+            i16::try_from(angle_cdeg.clamp(-18_000, 18_000)).unwrap_or(0),
+        );
+        let sample = emr_proto::RangeSample { angle_cdeg, range_mm, quality };
+        if Eeprom::new(board.bus())
+            .write_page(scan::sample_address(index), &sample.to_bytes())
+            .is_ok()
+        {
+            self.scan.stored = index + 1;
+        } else {
+            self.counters.flags = self.counters.flags.with(emr_proto::FaultFlags::EEPROM, true);
+        }
+    }
+
+    /// After the last sample: the sensor off, the one-bit map into the EEPROM, the head back to
+    /// zero.
+    fn finish_scan<B: Board>(&mut self, board: &mut B) -> Phase {
+        self.scan.last_ms = board.now_ms().wrapping_sub(self.scan.started_ms);
+        self.supply.select(board, None);
+        self.scan.sequence = self.scan.sequence.wrapping_add(1);
+        self.scan.available = self.store_map(board).is_ok();
+        let _ = board.with_axis(MotorId::One, |axis| axis.move_to(0));
+        board.start_steps(MotorId::One);
+        Phase::Returning
+    }
+
+    /// The motor's own ramp back after a continuous scan's sweep ramp.
+    fn restore_ramp<B: Board>(&mut self, board: &mut B) {
+        let config = board.with_axis(MotorId::One, |a| a.config());
+        if let Ok(planner) = Axis::plan(&config) {
+            let _ = board.with_axis(MotorId::One, |axis| axis.install(planner, config));
+        }
+    }
+
+    /// Rasterises the stored samples into the EEPROM's map region, 32 bytes at a time, then the
+    /// header (`docs/eeprom.md` §6: grid first, so a header never describes a missing grid).
+    fn store_map<B: Board>(&mut self, board: &mut B) -> Result<(), ErrorReply> {
+        let config = self.scan.taken_with;
+        let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
+        let rasteriser =
+            scan::rasteriser(&config, scan::max_range_mm(self.head_model()), board.sine())
+                .ok_or(fault)?;
+        let total = rasteriser.byte_len(emr_localmap::GridKind::Occupancy);
+        let mut crc = emr_proto::crc::Crc16::new();
+        let mut chunk = [0u8; 32];
+        let mut offset = 0u16;
+        while offset < total {
+            board.feed_watchdog();
+            let len = {
+                let mut eeprom = Eeprom::new(board.bus());
+                let samples = StoredSamples::new(&mut eeprom, self.scan.stored);
+                rasteriser.stream(emr_localmap::GridKind::Occupancy, samples, offset, &mut chunk)
+            };
+            crc.update(&chunk[..len]);
+            Eeprom::new(board.bus())
+                .write_page(emr_eeprom::layout::MAP_GRID + offset, &chunk[..len])
+                .map_err(|_| fault)?;
+            offset += 32;
+        }
+        let origin = rasteriser.origin_cell();
+        let header = emr_eeprom::MapHeader {
+            sequence: self.scan.sequence,
+            width_cells: rasteriser.width_cells(),
+            height_cells: rasteriser.height_cells(),
+            cell_size_mm: config.cell_mm,
+            origin_x_cells: origin.x,
+            origin_y_cells: origin.y,
+            heading_cdeg: 0,
+            grid_crc: crc.finish(),
+        };
+        let mut record = [0u8; emr_eeprom::map::HEADER_BYTES];
+        header.emit(&mut record).map_err(|_| fault)?;
+        Eeprom::new(board.bus())
+            .write_page(emr_eeprom::layout::MAP_HEADER, &record)
+            .map_err(|_| fault)
+    }
+
+    /// `r`: up to 12 samples from `first`, read from the EEPROM straight into the response
+    /// (protocol §4.7: total, first, then 5 bytes per sample).
+    fn ranges<B: Board>(
+        &mut self,
+        board: &mut B,
+        first: u16,
+        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+    ) -> Result<usize, ErrorReply> {
+        if !self.scan.available {
+            return Err(ErrorReply::new(ErrorCode::NoData, 0));
+        }
+        let total = self.scan.stored;
+        let count = total.saturating_sub(first).min(emr_proto::RangesChunk::MAX_SAMPLES as u16);
+        payload[..2].copy_from_slice(&total.to_le_bytes());
+        payload[2..4].copy_from_slice(&first.to_le_bytes());
+        let mut at = 4;
+        for index in first..first + count {
+            let record = &mut payload[at..at + emr_proto::RangeSample::LEN];
+            Eeprom::new(board.bus())
+                .read(scan::sample_address(index), record)
+                .map_err(|e| eeprom_fault(&e))?;
+            at += emr_proto::RangeSample::LEN;
+        }
+        Ok(at)
+    }
+
+    /// `g`: up to 48 bytes of the local map from `offset` (protocol §4.8): the one-bit map from
+    /// the EEPROM's map region, the two-bit map rasterised from the stored samples.
+    fn grid<B: Board>(
+        &mut self,
+        board: &mut B,
+        kind: emr_proto::GridKind,
+        offset: u16,
+        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+    ) -> Result<usize, ErrorReply> {
+        if !self.scan.available {
+            return Err(ErrorReply::new(ErrorCode::NoData, 0));
+        }
+        let config = self.scan.taken_with;
+        let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
+        let rasteriser =
+            scan::rasteriser(&config, scan::max_range_mm(self.head_model()), board.sine())
+                .ok_or(fault)?;
+        let map_kind = match kind {
+            emr_proto::GridKind::Occupancy => emr_localmap::GridKind::Occupancy,
+            emr_proto::GridKind::Ternary => emr_localmap::GridKind::Ternary,
+        };
+        let total = rasteriser.byte_len(map_kind);
+        let (header, data) = payload.split_at_mut(11);
+        let data = &mut data[..emr_proto::GridChunk::MAX_DATA];
+        let len = usize::from(total.saturating_sub(offset)).min(data.len());
+        let data = &mut data[..len];
+        match kind {
+            emr_proto::GridKind::Occupancy => {
+                if len > 0 {
+                    Eeprom::new(board.bus())
+                        .read(emr_eeprom::layout::MAP_GRID + offset, data)
+                        .map_err(|e| eeprom_fault(&e))?;
+                }
+            }
+            emr_proto::GridKind::Ternary => {
+                let mut eeprom = Eeprom::new(board.bus());
+                let samples = StoredSamples::new(&mut eeprom, self.scan.stored);
+                rasteriser.stream(map_kind, samples, offset, data);
+            }
+        }
+        // Protocol §4.8: kind, width, height, cell, total bytes, offset.
+        header[0] = kind as u8;
+        for (at, value) in [
+            (1, rasteriser.width_cells()),
+            (3, rasteriser.height_cells()),
+            (5, config.cell_mm),
+            (7, total),
+            (9, offset),
+        ] {
+            header[at..at + 2].copy_from_slice(&value.to_le_bytes());
+        }
+        Ok(11 + len)
+    }
+
+    /// `p`: sensor power and the power report (protocol §3.10, §4.9).
+    fn power<B: Board>(
+        &mut self,
+        board: &mut B,
+        command: emr_proto::PowerCommand,
+    ) -> Result<emr_proto::PowerStatus, ErrorReply> {
+        match command {
+            emr_proto::PowerCommand::Query => {}
+            emr_proto::PowerCommand::AllOff => self.supply.select(board, None),
+            emr_proto::PowerCommand::Sensor(sensor) => {
+                self.supply.select(board, Some(sensors::power_line(sensor.number())))
+            }
+            emr_proto::PowerCommand::Drive => {
+                return Err(ErrorReply::new(ErrorCode::NotImplemented, 0));
+            }
+        }
+        let now = board.now_ms();
+        let enabled = |m: MotorId, b: &mut B| b.with_axis(m, |a| a.enabled());
+        let mut flags = emr_proto::PowerFlags(0);
+        flags = flags.with(emr_proto::PowerFlags::MOTOR_1, enabled(MotorId::One, board));
+        flags = flags.with(emr_proto::PowerFlags::MOTOR_2, enabled(MotorId::Two, board));
+        flags = flags.with(emr_proto::PowerFlags::SCAN, self.scan.running());
+        let on = |(total, since): (u32, Option<u32>)| {
+            total.wrapping_add(since.map_or(0, |s| now.wrapping_sub(s)))
+        };
+        let awake = now.wrapping_sub(self.started_ms).wrapping_sub(board.asleep_ms());
+        Ok(emr_proto::PowerStatus {
+            sensor: self.supply.line().unwrap_or(0),
+            flags,
+            sensor_on_ms: self.supply.on_ms(now),
+            motor_1_on_ms: on(self.motor_on[0]),
+            motor_2_on_ms: on(self.motor_on[1]),
+            mcu_awake_ms: awake,
+        })
     }
 }

@@ -27,11 +27,15 @@ pub const PHASES: u8 = 8;
 pub const HEAD_FULL_STEPS_PER_REV: u32 = 6400;
 
 /// The ramp a motor starts with (and returns to when the start-up variables hold none).
+///
+/// For the seed's head (a 3.6° hybrid stepper behind 1:64, run from 12 V through a chopper):
+/// 400 steps/s start-stop (22.5°/s of the head), 2000 steps/s cruise (112.5°/s), 10,000
+/// steps/s². `docs/motion.md` explains how to choose them for another motor.
 pub const DEFAULT_RAMP: RampConfig = RampConfig {
     profile: RampProfile::Linear,
-    start_rate_sps: 200,
-    max_rate_sps: 1000,
-    accel: 4000,
+    start_rate_sps: 400,
+    max_rate_sps: 2000,
+    accel: 10_000,
 };
 
 /// The step to output, as the step interrupt drives it.
@@ -127,6 +131,21 @@ impl Axis {
     #[must_use]
     pub fn is_moving(&self) -> bool {
         self.running || self.planner.as_ref().is_some_and(|p| !p.is_idle())
+    }
+
+    /// Steps the planner needs to reach its cruise rate from the start-stop rate.
+    #[must_use]
+    pub fn ramp_steps(&self) -> i32 {
+        self.planner.as_ref().map_or(0, |p| i32::from(p.ramp_steps()))
+    }
+
+    /// The present step rate, steps per second (0 standing).
+    #[must_use]
+    pub fn rate_sps(&self) -> u32 {
+        match self.planner.as_ref().and_then(Planner::current_interval_ticks) {
+            Some(interval) if interval > 0 => TIMER_HZ / u32::from(interval),
+            _ => 0,
+        }
     }
 
     /// Position in steps of the current mode.

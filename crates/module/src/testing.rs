@@ -151,10 +151,12 @@ pub struct TestBoard {
     pub link: QueueLink,
     /// The I²C bus.
     pub bus: MemoryBus,
-    /// The clock, in milliseconds; tests advance it, and `delay_us` does.
+    /// The clock, in milliseconds; tests may set it (between [`TestBoard::advance_us`] calls).
     pub now_ms: u32,
-    /// Microseconds of delay not yet a whole millisecond.
-    pub now_us_fraction: u16,
+    /// Microseconds of the clock below `now_ms`.
+    now_us_fraction: u16,
+    /// Each motor's next step: when it falls due (µs since start) and what it is.
+    pending: [Option<(u64, StepOut)>; 2],
     /// The 10-bit reading of inputs 1 … 8 (`None`: no ADC channel).
     pub adc: [Option<u16>; 8],
     /// The powered supply line.
@@ -171,6 +173,8 @@ pub struct TestBoard {
     pub resets: [u32; 2],
     /// The fault inputs.
     pub faults: [bool; 2],
+    /// Milliseconds slept in `idle`.
+    pub asleep_ms: u32,
     /// Restarts requested.
     pub restarts: u32,
     /// Watchdog feeds seen.
@@ -187,6 +191,7 @@ impl TestBoard {
             bus: MemoryBus::with_eeprom(),
             now_ms: 0,
             now_us_fraction: 0,
+            pending: [None; 2],
             adc: [Some(512); 8],
             power_line: None,
             power_log: Vec::new(),
@@ -195,6 +200,7 @@ impl TestBoard {
             drivers: [(false, false, false); 2],
             resets: [0; 2],
             faults: [false; 2],
+            asleep_ms: 0,
             restarts: 0,
             watchdog_feeds: 0,
             decoder: Decoder::new(),
@@ -240,10 +246,19 @@ impl System for TestBoard {
         self.now_ms
     }
 
+    fn idle(&mut self) {
+        // Sleep until the next tick: the rest of this millisecond.
+        let rest = 1000 - u32::from(self.now_us_fraction);
+        self.advance_us(rest);
+        self.asleep_ms = self.asleep_ms.saturating_add(1);
+    }
+
+    fn asleep_ms(&mut self) -> u32 {
+        self.asleep_ms
+    }
+
     fn delay_us(&mut self, us: u16) {
-        let total = u32::from(self.now_us_fraction) + u32::from(us);
-        self.now_ms = self.now_ms.wrapping_add(total / 1000);
-        self.now_us_fraction = u16::try_from(total % 1000).unwrap_or(0);
+        self.advance_us(u32::from(us));
     }
 
     fn restart(&mut self) {
@@ -267,20 +282,60 @@ impl Sensors for TestBoard {
 }
 
 impl TestBoard {
-    /// Runs both motors' step timers until their moves are over, recording every step and
-    /// advancing the clock by the step intervals (at 4 µs per tick).
-    pub fn run_motors(&mut self) {
-        for index in 0..2 {
-            while self.axes[index].running {
-                match self.axes[index].next_step() {
-                    Some(step) => {
-                        let us = u32::from(step.interval_ticks) * 4;
-                        self.delay_us(u16::try_from(us).unwrap_or(u16::MAX));
+    /// The clock in microseconds.
+    #[must_use]
+    pub fn now_us(&self) -> u64 {
+        u64::from(self.now_ms) * 1000 + u64::from(self.now_us_fraction)
+    }
+
+    /// Lets `us` microseconds pass, stepping the motors at their planned ticks (4 µs each), as
+    /// the firmware's step timer does.
+    pub fn advance_us(&mut self, us: u32) {
+        let end = self.now_us() + u64::from(us);
+        loop {
+            let next = self
+                .pending
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| p.map(|(due, _)| (due, i)))
+                .min();
+            match next {
+                Some((due, index)) if due <= end => {
+                    self.set_now_us(due);
+                    if let Some((_, step)) = self.pending[index].take() {
                         self.steps[index].push(step);
                     }
-                    None => self.axes[index].running = false,
+                    self.schedule(index);
                 }
+                _ => break,
             }
+        }
+        self.set_now_us(end);
+    }
+
+    fn set_now_us(&mut self, us: u64) {
+        self.now_ms = u32::try_from(us / 1000).unwrap_or(u32::MAX);
+        self.now_us_fraction = u16::try_from(us % 1000).unwrap_or(0);
+    }
+
+    /// Takes motor `index`'s next step from its axis, or stops its timer.
+    fn schedule(&mut self, index: usize) {
+        match self.axes[index].next_step() {
+            Some(step) => {
+                let due = self.now_us() + u64::from(step.interval_ticks) * 4;
+                self.pending[index] = Some((due, step));
+            }
+            None => {
+                self.pending[index] = None;
+                self.axes[index].running = false;
+            }
+        }
+    }
+
+    /// Lets time pass until both motors stand.
+    pub fn run_motors(&mut self) {
+        while self.pending.iter().any(Option::is_some) {
+            self.advance_us(1000);
         }
     }
 }
@@ -291,7 +346,11 @@ impl Motors for TestBoard {
     }
 
     fn start_steps(&mut self, motor: MotorId) {
-        self.axes[motor.index()].running = true;
+        let index = motor.index();
+        if !self.axes[index].running {
+            self.axes[index].running = true;
+            self.schedule(index);
+        }
     }
 
     fn output_step(&mut self, motor: MotorId, step: StepOut) {
@@ -322,8 +381,13 @@ impl Motors for TestBoard {
 }
 
 impl Board for TestBoard {
+    type Sine = emr_localmap::BuiltinSineTable;
     type Link = QueueLink;
     type Bus = MemoryBus;
+
+    fn sine(&self) -> Self::Sine {
+        emr_localmap::BuiltinSineTable
+    }
 
     fn link(&mut self) -> &mut QueueLink {
         &mut self.link

@@ -163,7 +163,10 @@ fn faults_should_count_what_went_wrong() {
 #[test]
 fn not_built_requests_should_be_not_implemented() {
     let (mut module, mut board) = started();
-    board.send_request(RequestFrame { seq: 1, request: Request::Scan });
+    board.send_request(RequestFrame {
+        seq: 1,
+        request: Request::Option(emr_proto::OptionCommand::Save),
+    });
     let frames = exchange(&mut module, &mut board);
     let response = ResponseFrame::parse(&frames[0]).unwrap();
     assert_eq!(response.outcome, Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));

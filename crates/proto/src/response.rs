@@ -300,11 +300,16 @@ pub struct Status {
     pub last_error: u8,
     /// The network-image slot of each input.
     pub slots: SlotStates,
+    /// The last finished scan: samples taken (0: none yet).
+    pub scan_points: u16,
+    /// The last finished scan: milliseconds from the head reaching its first angle to the last
+    /// sample (the acquisition, without turning to the start and back).
+    pub scan_ms: u32,
 }
 
 impl Status {
     /// Wire length.
-    pub const LEN: usize = 13 + SENSOR_COUNT as usize / 2;
+    pub const LEN: usize = 13 + SENSOR_COUNT as usize / 2 + 6;
 
     fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
         let protocol_version = reader.u8()?;
@@ -316,6 +321,8 @@ impl Status {
         let uptime_ms = reader.u32()?;
         let last_error = reader.u8()?;
         let slots = SlotStates(reader.take::<{ SENSOR_COUNT as usize / 2 }>()?);
+        let scan_points = reader.u16()?;
+        let scan_ms = reader.u32()?;
         Ok(Self {
             protocol_version,
             firmware_version,
@@ -326,6 +333,8 @@ impl Status {
             uptime_ms,
             last_error,
             slots,
+            scan_points,
+            scan_ms,
         })
     }
 
@@ -338,7 +347,9 @@ impl Status {
         writer.u8(self.flags.0)?;
         writer.u32(self.uptime_ms)?;
         writer.u8(self.last_error)?;
-        writer.bytes(&self.slots.0)
+        writer.bytes(&self.slots.0)?;
+        writer.u16(self.scan_points)?;
+        writer.u32(self.scan_ms)
     }
 }
 

@@ -263,6 +263,7 @@ pub fn status() -> impl Strategy<Value = Status> {
         any::<u32>(),
         any::<u8>(),
         any::<[u8; 16]>(),
+        any::<(u16, u32)>(),
     )
         .prop_map(
             |(
@@ -275,6 +276,7 @@ pub fn status() -> impl Strategy<Value = Status> {
                 uptime_ms,
                 last_error,
                 slots,
+                scan,
             )| Status {
                 protocol_version,
                 firmware_version,
@@ -285,6 +287,8 @@ pub fn status() -> impl Strategy<Value = Status> {
                 uptime_ms,
                 last_error,
                 slots: SlotStates(slots),
+                scan_points: scan.0,
+                scan_ms: scan.1,
             },
         )
 }

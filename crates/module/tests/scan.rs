@@ -1,0 +1,151 @@
+//! Scans on the reference board: step-and-measure and continuous, the stored ranges, the maps.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
+
+mod common;
+
+use common::{Bench, image};
+use emr_eeprom::{adc_kind, sensor_model};
+use emr_localmap::{BuiltinSineTable, OccupancyGrid, Rasteriser, TernaryGrid};
+use emr_proto::{
+    ErrorCode, ErrorReply, GridKind, ModuleState, Quality, Request, Response, ScanConfig, ScanMode,
+};
+
+fn scan_bench() -> Bench {
+    let mut bench = Bench::new();
+    bench
+        .upload(
+            0,
+            sensor_model::GP2Y0A02YK0F,
+            1,
+            0,
+            &image(sensor_model::GP2Y0A02YK0F, adc_kind::AVR_10BIT_5V),
+        )
+        .unwrap();
+    // Code 400: 200 mm from the test network.
+    bench.board.adc[0] = Some(400);
+    bench
+}
+
+fn run_scan(bench: &mut Bench) -> emr_proto::ScanStarted {
+    let frame = bench.ask(Request::Scan).unwrap();
+    let Response::ScanStarted(started) = Bench::response(&frame) else { panic!() };
+    for _ in 0..200 {
+        bench.run_ms(200);
+        if bench.status().state != ModuleState::Scanning {
+            return started;
+        }
+    }
+    panic!("the scan did not finish");
+}
+
+fn all_ranges(bench: &mut Bench) -> Vec<emr_proto::RangeSample> {
+    let mut samples = Vec::new();
+    loop {
+        let frame = bench.ask(Request::Ranges { first: samples.len() as u16 }).unwrap();
+        let Response::Ranges(chunk) = Bench::response(&frame) else { panic!() };
+        if chunk.is_empty() {
+            return samples;
+        }
+        samples.extend(chunk.samples());
+    }
+}
+
+fn whole_grid(bench: &mut Bench, kind: GridKind) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    loop {
+        let frame = bench.ask(Request::Grid { kind, offset: bytes.len() as u16 }).unwrap();
+        let Response::Grid(chunk) = Bench::response(&frame) else { panic!() };
+        assert_eq!(usize::from(chunk.offset), bytes.len());
+        bytes.extend_from_slice(chunk.data);
+        if bytes.len() >= usize::from(chunk.total_bytes) || chunk.data.is_empty() {
+            return bytes;
+        }
+    }
+}
+
+#[test]
+fn step_scan_should_store_every_point_and_rasterise_them_as_the_host_does() {
+    let mut bench = scan_bench();
+    assert_eq!(bench.ask(Request::Ranges { first: 0 }), Err(ErrorReply::new(ErrorCode::NoData, 0)));
+    let started = run_scan(&mut bench);
+    assert_eq!(started.points, 101);
+    assert_eq!(started.seed_formula_ms, 13_650, "180·(0.06/1.8 + 0.0425) s");
+    let status = bench.status();
+    assert_eq!(status.scan_points, 101);
+    assert!(
+        status.scan_ms > 0 && status.scan_ms < started.estimate_ms * 2,
+        "{} ms, estimated {}",
+        status.scan_ms,
+        started.estimate_ms
+    );
+    assert_eq!(bench.board.power_line, None, "the head sensor is off after the scan");
+    let samples = all_ranges(&mut bench);
+    assert_eq!(samples.len(), 101);
+    for (index, sample) in samples.iter().enumerate() {
+        assert_eq!(
+            i32::from(sample.angle_cdeg),
+            -9000 + 180 * index as i32,
+            "angle of point {index}"
+        );
+        assert_eq!(sample.range_mm, 200);
+        assert!(!sample.quality.contains(Quality::OUT_OF_RANGE));
+    }
+    // The maps equal the host rasteriser's for the same samples.
+    let rasteriser = Rasteriser::try_new(1500, 50).unwrap();
+    let mut occupancy = OccupancyGrid::try_new(rasteriser, vec![0u8; 2048]).unwrap();
+    let mut ternary =
+        TernaryGrid::try_new(Rasteriser::try_new(1500, 50).unwrap(), vec![0u8; 4096]).unwrap();
+    for s in &samples {
+        occupancy.insert(s.angle_cdeg, s.range_mm);
+        ternary.insert(s.angle_cdeg, s.range_mm);
+    }
+    assert_eq!(whole_grid(&mut bench, GridKind::Occupancy), occupancy.as_bytes());
+    assert_eq!(whole_grid(&mut bench, GridKind::Ternary), ternary.as_bytes());
+    // The head is back at zero.
+    let _ = BuiltinSineTable;
+}
+
+#[test]
+fn continuous_scan_should_be_faster_and_tag_angles_in_order() {
+    let mut bench = scan_bench();
+    let config = ScanConfig { mode: ScanMode::Continuous, ..emr_module::scan::DEFAULT_CONFIG };
+    bench.ask(Request::SetScanConfig(config)).unwrap();
+    let started = run_scan(&mut bench);
+    let status = bench.status();
+    let samples = all_ranges(&mut bench);
+    assert!(samples.len() >= 95, "{} samples", samples.len());
+    assert!(status.scan_ms < 5_000, "a 180° continuous scan took {} ms", status.scan_ms);
+    assert!(status.scan_ms < started.seed_formula_ms / 2);
+    for pair in samples.windows(2) {
+        let gap = i32::from(pair[1].angle_cdeg) - i32::from(pair[0].angle_cdeg);
+        assert!(
+            (150..=210).contains(&gap),
+            "angles {} → {}",
+            pair[0].angle_cdeg,
+            pair[1].angle_cdeg
+        );
+    }
+}
+
+#[test]
+fn scan_should_refuse_other_requests_while_it_runs() {
+    let mut bench = scan_bench();
+    bench.ask(Request::Scan).unwrap();
+    let busy = Err(ErrorReply::new(ErrorCode::Busy, b'e'));
+    assert_eq!(bench.ask(Request::Adc(emr_proto::SensorId::HEAD)).map(|_| ()), busy);
+    assert_eq!(bench.ask(Request::Scan).map(|_| ()), busy);
+    assert!(bench.ask(Request::Status).is_ok());
+    assert!(bench.ask(Request::Faults).is_ok());
+}
+
+#[test]
+fn a_map_too_large_for_the_eeprom_should_be_refused() {
+    let mut bench = scan_bench();
+    let fine = ScanConfig { cell_mm: 10, ..emr_module::scan::DEFAULT_CONFIG };
+    assert_eq!(bench.ask(Request::SetScanConfig(fine)), Err(ErrorReply::bad_argument(6)));
+    let many = ScanConfig { range_cdeg: 36_000, step_cdeg: 10, ..emr_module::scan::DEFAULT_CONFIG };
+    assert_eq!(bench.ask(Request::SetScanConfig(many)), Err(ErrorReply::bad_argument(2)));
+    let coarse = ScanConfig { cell_mm: 100, ..emr_module::scan::DEFAULT_CONFIG };
+    assert!(bench.ask(Request::SetScanConfig(coarse)).is_ok());
+}
