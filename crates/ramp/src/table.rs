@@ -12,44 +12,52 @@
 //! |---|---|---|---|---|
 //! | linear | `u` | `u²` | `(n_s + n_0)/2` | `Δ/a` |
 //! | S-curve | `3u² − 2u³` | `2u³ − u⁴` | `(n_s + n_0)/2` | `1.5·Δ/a` |
-//! | exponential | `1 − e^{−5u}` | `(u − s/5) / A` | `n_s + Δ·A` | `5τ` |
+//! | exponential | `1 − e^{−5u}` | `(5u − s) / (5·A)` | `n_s + Δ·A` | `5τ` |
 //!
-//! with `A = 1 − (1 − e^{−5})/5` and `J = T·n̄`. The support points are placed by **rate**:
+//! with `A = 1 − (1 − e^{−5})/5` and `J = T·n̄`. The support points are placed by distance:
 //!
-//! 1. The first one is where the ramp has made between one and two steps, found by bisection
-//!    (so that it lands on step 1 wherever the first step changes the rate much).
-//! 2. The others are spaced evenly from there in `log n − log(n_top + ε − n)` (`n_top` is the
-//!    top of the curve, `ε` a profile constant times `Δ`): geometric in the rate at the bottom,
-//!    where the interval-versus-step curve bends most, and geometric in the rate's distance
-//!    from the top near the end, where the S-curve and the exponential flatten out. The
+//! 1. The first interior point is step 1, so that the chord from `(0, c_s)` does not have to
+//!    stand for the steep start of a ramp from a low start-stop rate.
+//! 2. The others are spaced geometrically in `x + x_0` up to `J`, with `x_0 = n_s²/(2·a_0)`
+//!    for the acceleration `a_0` at the start (`a`, or `Δ/τ` for the exponential): the
+//!    distance a ramp with that acceleration would need from standstill to `n_s`. For the
+//!    linear ramp, `c ∝ 1/√(x + x_0)`, so this is a geometric spacing of the intervals, the
+//!    same ratio for every segment; the other ramps bend most near their start too. The
 //!    logarithms are Mitchell's piecewise-linear ones: only the spacing depends on them.
-//! 3. For each rate, the curve gives `u` (the inverse of `s`: the identity, a bisection of the
-//!    cubic, or `−ln(1 − σ)/5`), then the distance `x`, the step `k = floor(x)` and, by one
-//!    Newton step with the profile's acceleration, the rate at `k + ½`: the midpoint-rule
-//!    estimate of the time from step `k` to `k + 1`. Points that land on a step already taken
-//!    are dropped. The last point is `(J, c_0)`.
+//! 3. At each chosen step `k`, a bisection on `u` finds where the curve is at `x = k + ½`,
+//!    and the point's interval is the one at the rate there: the midpoint-rule estimate of the
+//!    time from step `k` to `k + 1`. Points that land on a step already taken are dropped.
+//!    The last point is `(J, c_0)`.
+//!
+//! # Precision
+//!
+//! Near the start a fraction of a step changes the rate most, and `x` is a small difference
+//! of large terms, so `Â` and the weighted sum are kept in Q32, and the exponential's `Â` at
+//! `5u < 1` comes from the series of `e^{−v} − 1 + v`, not from a difference of exponentials.
 //!
 //! # Cost
 //!
-//! No `u64`: wide products go through [`mul_div_floor`] and [`mul_q16`]. About 10 to 15
-//! evaluations of the curve for the default 12 points, each some 32-bit divisions' worth of
-//! work.
+//! No `u64`: wide products go through [`mul_div_floor`] and [`mul_q16`]. Sixteen evaluations
+//! of the curve per support point, each a few 16×16-bit products (more for the exponential).
 
 use crate::fixed::{
-    ONE_Q16, exp2_mitchell_ratio, log2_mitchell_q16, mul_div_floor, mul_q16, mul16, neg_log2_q16,
+    ONE_Q16, exp2_mitchell, high_half, log2_mitchell_q16, mul_div_floor, mul_fraction, mul_q16,
+    mul_q32, mul16,
 };
 use crate::{MAX_RATE_STEPS_PER_S, Params, PlanError, Profile};
 
-/// `round(ln 2 / 5 · 2^16)`: converts `−log2(1 − σ)` into `u = −ln(1 − σ) / 5`.
-const LN2_OVER_FIVE_Q16: u16 = 9085;
 /// `round(A · 2^16)` with `A = 1 − (1 − e^{−5})/5`, the exponential ramp's mean rate fraction.
 const EXP_AREA_Q16: u16 = 52_517;
 /// `round((1/A − 1) · 2^16)`: `Â = a + a·(1/A − 1)` for an area `a`.
 const EXP_AREA_EXCESS_Q16: u16 = 16_246;
-/// `round(e^{−5} · 2^16)`: the exponential ramp stops this fraction of `Δ` below `n_0`.
-const EXP_TAIL_Q16: u16 = 442;
 /// `round(2^16 / 5)`.
 const ONE_FIFTH_Q16: u16 = 13_107;
+/// `round(2^16 / (5·A))`.
+const EXP_AREA_SCALE_Q16: u16 = 16_356;
+/// `round(e^{−1} · 2^16)`.
+const EXP_MINUS_ONE_Q16: u16 = 24_109;
+/// `round(2^16 / k!)` for `k = 2 ..= 7`: the series `(e^{−w} − 1 + w)/w² = Σ (−w)^j/(j + 2)!`.
+const FACTORIALS_Q16: [u16; 6] = [32_768, 10_923, 2731, 546, 91, 13];
 
 /// What the per-step walk needs of one segment of the table, from support point `i` to `i+1`.
 ///
@@ -86,105 +94,108 @@ enum Shape {
 #[derive(Debug, Clone, Copy)]
 struct Curve {
     shape: Shape,
-    /// `a` (linear, S-curve; steps/s²) or `τ` (exponential; ms).
-    steepness: u32,
     start_rate: u32,
-    target_rate: u32,
     /// `Δ = n_0 − n_s >= 1`.
     span: u32,
-    /// `α` in Q16.
+    /// `α` in Q16, below one.
     start_share_q16: u16,
     /// `J` in Q8 steps, below `2^24`.
     length_q8: u32,
 }
 
+/// `(e^{−w} − 1 + w) / w²` in Q16 for `w < 1` in Q16, by Horner's scheme to `w⁵/7!`.
+///
+/// # Rounding
+///
+/// Each product down; the truncated rest is below `w⁶/8! < 2^-15`. Every partial sum is
+/// positive for `w < 1`, so the subtractions do not wrap.
+fn exp_series_q16(w: u16) -> u16 {
+    let [c2, c3, c4, c5, c6, c7] = FACTORIALS_Q16;
+    let mut sum = c6.wrapping_sub(mul_fraction(w, c7));
+    sum = c5.wrapping_sub(mul_fraction(w, sum));
+    sum = c4.wrapping_sub(mul_fraction(w, sum));
+    sum = c3.wrapping_sub(mul_fraction(w, sum));
+    c2.wrapping_sub(mul_fraction(w, sum))
+}
+
 impl Curve {
-    /// `(u, x)` where the curve runs at `rate` (clamped to its range): the time in Q16 and the
-    /// distance in Q8 steps.
+    /// `(s, x)` at time `u` (Q16): the rate fraction in Q16 and the distance in Q8 steps.
     ///
     /// # Rounding
     ///
-    /// Down throughout, and monotone in `rate`.
-    fn place(&self, rate: u32) -> (u16, u32) {
-        // σ = (n − n_s)/Δ in Q16, below one.
-        let sigma = mul_div_floor(rate.saturating_sub(self.start_rate), ONE_Q16, self.span)
-            .and_then(|sigma| u16::try_from(sigma).ok())
-            .unwrap_or(u16::MAX);
-        let (time, area) = match self.shape {
-            Shape::Linear => (sigma, square_q16(sigma)),
+    /// Down throughout; `x` is monotone in `u` up to the rounding of the last product.
+    #[inline(never)]
+    fn at(&self, time: u16) -> (u16, u32) {
+        let (rise, area_q32) = match self.shape {
+            Shape::Linear => (time, mul16(time, time)),
             Shape::SCurve => {
-                // The largest u with 3u² − 2u³ <= σ, bit by bit from the top.
-                let mut time: u16 = 0;
-                let mut bit: u16 = 1 << 15;
-                while bit != 0 {
-                    if s_curve_q16(time | bit) <= u32::from(sigma) {
-                        time |= bit;
-                    }
-                    bit >>= 1;
-                }
-                // Â = 2u³ − u⁴ <= 1 for u < 1 (2u³ − u⁴ is increasing on [0, 1]).
-                let cube = cube_q16(time);
-                let fourth = mul16(cube, time) >> 16;
-                let area = (u32::from(cube) << 1).saturating_sub(fourth);
-                (time, u16::try_from(area).unwrap_or(u16::MAX))
+                // s = 3u² − 2u³ <= 1; Â = 2u³ − u⁴ = u³ + (u³ − u⁴) < 1 for u < 1.
+                let square_q32 = mul16(time, time);
+                let cube_q32 = mul_q16(square_q32, time);
+                let rise = u32::from(high_half(square_q32))
+                    .wrapping_mul(3)
+                    .wrapping_sub(u32::from(high_half(cube_q32)) << 1);
+                let area = cube_q32.wrapping_add(cube_q32.wrapping_sub(mul_q16(cube_q32, time)));
+                (u16::try_from(rise).unwrap_or(u16::MAX), area)
             }
             Shape::Exponential => {
-                // u = −ln(1 − σ)/5; the area ∫s = u − σ/5, scaled by 1/A.
-                let logarithm = neg_log2_q16(ONE_Q16.wrapping_sub(u32::from(sigma)));
-                let time = u16::try_from(mul_q16(logarithm, LN2_OVER_FIVE_Q16))
-                    .unwrap_or(u16::MAX);
-                let area = u32::from(time).saturating_sub(mul16(sigma, ONE_FIFTH_Q16) >> 16);
-                let area = area.wrapping_add(mul_q16(area, EXP_AREA_EXCESS_Q16));
-                (time, u16::try_from(area).unwrap_or(u16::MAX))
+                // v = 5u = whole + w with w < 1: e^{−w} = 1 − w + w²·series(w).
+                let [low, high, whole, _] = (u32::from(time).wrapping_mul(5)).to_le_bytes();
+                let w = u16::from_le_bytes([low, high]);
+                let bend_q32 = mul_q16(mul16(w, w), exp_series_q16(w));
+                if whole == 0 {
+                    // s = 1 − e^{−w} = w − w²·series; 5A = v − s = w²·series.
+                    let rise = high_half((u32::from(w) << 16).wrapping_sub(bend_q32));
+                    (rise, mul_q16(bend_q32, EXP_AREA_SCALE_Q16))
+                } else {
+                    // e^{−v} = e^{−w}·e^{−1}^whole, at least e^{−5} > 0 in Q16.
+                    let mut decay = ONE_Q16.wrapping_sub(u32::from(w)).wrapping_add(u32::from(
+                        high_half(bend_q32),
+                    ));
+                    for _ in 0..whole {
+                        decay = mul_q16(decay, EXP_MINUS_ONE_Q16);
+                    }
+                    let rise = ONE_Q16.wrapping_sub(decay);
+                    // A = (v − s)/5 <= A_total = 52 517 in Q16, and Â = A·(1 + excess) in Q32:
+                    // A·2^16 + A·16 246 < 2^32.
+                    let v = u32::from(time).wrapping_mul(5);
+                    let area = u16::try_from(mul_q16(v.wrapping_sub(rise), ONE_FIFTH_Q16))
+                        .unwrap_or(u16::MAX);
+                    let area_q32 = (u32::from(area) << 16)
+                        .wrapping_add(mul16(area, EXP_AREA_EXCESS_Q16));
+                    (u16::try_from(rise).unwrap_or(u16::MAX), area_q32)
+                }
             }
         };
-        // x / J = α·u + (1 − α)·Â; u, Â < 2^16 and the weights add up to 2^16, so the sum is
-        // below 2^32.
-        let rest = ONE_Q16.wrapping_sub(u32::from(self.start_share_q16));
-        let share = mul16(self.start_share_q16, time)
-            .wrapping_add(rest.wrapping_mul(u32::from(area)))
-            >> 16;
-        let distance_q8 = mul_q16(self.length_q8, u16::try_from(share).unwrap_or(u16::MAX));
-        (time, distance_q8)
+        // x / J = α·u + (1 − α)·Â in Q32: at most α·2^16 + (2^16 − 1 − α)·2^16 < 2^32.
+        let rest = u16::MAX.wrapping_sub(self.start_share_q16);
+        let share_q32 = mul16(self.start_share_q16, time).wrapping_add(mul_q16(area_q32, rest));
+        (rise, mul_q32(self.length_q8, share_q32))
     }
 
-    /// The acceleration at time `u` and `rate`, in steps per second squared.
+    /// The rate where the curve has made `distance` steps (Q8), by bisection on `u`.
     ///
     /// # Rounding
     ///
-    /// Down; saturating.
-    fn acceleration(&self, time: u16, rate: u32) -> u32 {
-        match self.shape {
-            Shape::Linear => self.steepness,
-            // a_peak·4u(1 − u); u·(1 − u) <= 2^30, times 4 in Q16 is at most one.
-            Shape::SCurve => {
-                let bell = mul16(time, u16::MAX.wrapping_sub(time)) >> 14;
-                mul_q16(self.steepness, u16::try_from(bell).unwrap_or(u16::MAX))
+    /// The rate at the largest `u` (Q16) with `x(u) < distance`; the rate fraction and the
+    /// product with `Δ` round down.
+    #[inline(never)]
+    fn rate_at(&self, distance_q8: u32) -> u32 {
+        let mut time: u16 = 0;
+        let mut rise: u16 = 0;
+        let mut bit: u16 = 1 << 15;
+        while bit != 0 {
+            let trial = time | bit;
+            let (trial_rise, trial_distance_q8) = self.at(trial);
+            if trial_distance_q8 < distance_q8 {
+                time = trial;
+                rise = trial_rise;
             }
-            // (n_0 − n)/τ, τ in ms.
-            Shape::Exponential => {
-                mul_div_floor(self.target_rate.saturating_sub(rate), 1000, self.steepness)
-                    .unwrap_or(u32::MAX)
-            }
+            bit >>= 1;
         }
+        // n_s + Δ·s <= n_0 <= 2^20.
+        self.start_rate.wrapping_add(mul_q16(self.span, rise))
     }
-}
-
-/// `u²` in Q16.
-fn square_q16(value: u16) -> u16 {
-    u16::try_from(mul16(value, value) >> 16).unwrap_or(u16::MAX)
-}
-
-/// `u³` in Q16.
-fn cube_q16(value: u16) -> u16 {
-    u16::try_from(mul16(square_q16(value), value) >> 16).unwrap_or(u16::MAX)
-}
-
-/// `3u² − 2u³` in Q16 (at most one).
-fn s_curve_q16(value: u16) -> u32 {
-    // u³ <= u², so the difference is not negative; 3u² < 2^18.
-    let square = u32::from(square_q16(value));
-    square.wrapping_mul(3).wrapping_sub(u32::from(cube_q16(value)) << 1)
 }
 
 /// The validated parameters: the ends of the table and, unless it is flat, the curve.
@@ -192,7 +203,8 @@ fn s_curve_q16(value: u16) -> u32 {
 struct Setup {
     start_interval: u16,
     cruise_interval: u16,
-    curve: Option<Curve>,
+    /// The curve and `x_0` in Q8 steps (at most `2^30`).
+    curve: Option<(Curve, u32)>,
 }
 
 /// Validates `params` and prepares the curve (`None`: no room to ramp).
@@ -235,43 +247,35 @@ fn setup(params: &Params) -> Result<Setup, PlanError> {
     if start_interval == cruise_interval {
         return Ok(setup);
     }
-    // Twice the mean rate n̄ (< 2^22), and J·256 = T·n̄·256 as (x, y, divisor) of x·y/divisor.
-    // Rates are at most 2^20, so none of the operands overflows.
-    let (double_mean, length) = match shape {
-        Shape::Linear => {
-            let double_mean = start_rate.wrapping_add(target_rate);
-            (double_mean, (span, double_mean << 7, steepness))
-        }
+    // Twice the mean rate n̄ (< 2^22), J·256 = T·n̄·256 as (x, y, divisor) of x·y/divisor, and
+    // the acceleration at the start. Rates are at most 2^20, so no operand overflows.
+    let double_mean = start_rate.wrapping_add(target_rate);
+    let (double_mean, length, start_acceleration) = match shape {
+        Shape::Linear => (double_mean, (span, double_mean << 7, steepness), steepness),
         Shape::SCurve => {
-            let double_mean = start_rate.wrapping_add(target_rate);
-            (double_mean, (span.wrapping_mul(3), double_mean << 6, steepness))
+            (double_mean, (span.wrapping_mul(3), double_mean << 6, steepness), steepness)
         }
         Shape::Exponential => {
-            // T·n̄·256 = τ_ms/200 · n̄ · 256 = τ_ms · 2n̄ · 16 / 25.
+            // T·n̄·256 = τ_ms/200 · n̄ · 256 = τ_ms · 2n̄ · 16/25; a_0 = Δ/τ.
             let double_mean = start_rate.wrapping_add(mul_q16(span, EXP_AREA_Q16)) << 1;
-            (double_mean, (double_mean << 4, steepness, 25))
+            let start_acceleration =
+                span.wrapping_mul(1000).checked_div(steepness).unwrap_or(1).max(1);
+            (double_mean, (double_mean << 4, steepness, 25), start_acceleration)
         }
     };
-    let length_q8 = mul_div_floor(length.0, length.1, length.2)
-        .filter(|&length| length < 1 << 24)
-        .ok_or(PlanError::RampTooLong)?;
+    let length_q8 = mul_div_floor(length.0, length.1, length.2);
+    if length_q8 >= 1 << 24 {
+        return Err(PlanError::RampTooLong);
+    }
     if length_q8 < 1 << 8 {
         return Ok(setup);
     }
-    // α = n_s / n̄ < 1 because n_0 > n_s.
-    let start_share_q16 = mul_div_floor(start_rate, 1 << 17, double_mean)
-        .and_then(|share| u16::try_from(share).ok())
-        .unwrap_or(u16::MAX);
+    // α = 2n_s / 2n̄ < 1 because n_0 > n_s; x_0 = n_s²·128/a_0 in Q8.
+    let start_share_q16 =
+        u16::try_from(mul_div_floor(start_rate, 1 << 17, double_mean)).unwrap_or(u16::MAX);
+    let offset_q8 = mul_div_floor(start_rate, start_rate << 7, start_acceleration).min(1 << 30);
     setup.cruise_interval = cruise_interval;
-    setup.curve = Some(Curve {
-        shape,
-        steepness,
-        start_rate,
-        target_rate,
-        span,
-        start_share_q16,
-        length_q8,
-    });
+    setup.curve = Some((Curve { shape, start_rate, span, start_share_q16, length_q8 }, offset_q8));
     Ok(setup)
 }
 
@@ -322,80 +326,33 @@ pub(crate) fn build<const N: usize>(
     let Setup { start_interval, cruise_interval, curve } = setup(params)?;
     segments[0] = Segment::default();
     let mut writer = Writer { segments, count: 0, last_step: 0, last_interval: start_interval };
-    let Some(curve) = curve else {
-        // No room to ramp: the planner runs at the start-stop rate only.
-        return Ok(Ends { start_interval, cruise_interval, last_point: 0 });
-    };
-    let Curve { shape, start_rate, target_rate, span, length_q8, .. } = curve;
-    let ramp_steps = u16::try_from(length_q8 >> 8).unwrap_or(u16::MAX);
-
-    // The grid variable φ(n) = log n − log(n_top + ε − n), and its inverse.
-    let (top_rate, margin) = match shape {
-        Shape::Linear => (target_rate, span << 4),
-        Shape::SCurve => (target_rate, span >> 1),
-        Shape::Exponential => (target_rate.wrapping_sub(mul_q16(span, EXP_TAIL_Q16)), span >> 1),
-    };
-    // top_rate + margin < 2^25.
-    let scale = top_rate.wrapping_add(margin.max(1));
-    let grid = |rate: u32| {
-        log2_mitchell_q16(rate).wrapping_sub(log2_mitchell_q16(scale.wrapping_sub(rate)))
-    };
-    let rate_at = |position: i32| exp2_mitchell_ratio(scale, position).clamp(start_rate, top_rate);
-
-    // The first point: where the curve has made one to two steps.
-    let mut low = grid(start_rate);
-    let top = grid(top_rate);
-    let mut high = top;
-    for _ in 0..16 {
-        // low < high, both within ±2^22: no overflow.
-        let middle = low.wrapping_add(high.wrapping_sub(low) >> 1);
-        let (_, distance_q8) = curve.place(rate_at(middle));
-        if distance_q8 < 1 << 8 {
-            low = middle;
-        } else {
-            high = middle;
-            if distance_q8 < 2 << 8 {
+    if let Some((curve, offset_q8)) = curve {
+        let ramp_steps = high_half(curve.length_q8 << 8);
+        // Steps 1 and the geometric grid in x + x_0 from 1.5 to J (Q8; x_0 <= 2^30, J < 2^24).
+        let low = log2_mitchell_q16(offset_q8.wrapping_add(3 << 7));
+        let high = log2_mitchell_q16(offset_q8.wrapping_add(curve.length_q8));
+        let interior = u32::try_from(N.wrapping_sub(2)).unwrap_or(1).max(1);
+        // high >= low: the logarithm is monotone.
+        let spacing = high.wrapping_sub(low).checked_div(interior).unwrap_or(0);
+        let mut position = low;
+        let mut step: u16 = 1;
+        for _ in 2..N {
+            if step >= ramp_steps {
                 break;
             }
+            if step > writer.last_step {
+                // The rate at x = k + ½ is at least n_s > 0.
+                let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
+                let interval = u16::try_from(params.timer_hz.div_ceil(rate.max(1)))
+                    .unwrap_or(u16::MAX)
+                    .clamp(cruise_interval, writer.last_interval);
+                writer.push(step, interval);
+            }
+            position = position.wrapping_add(spacing);
+            step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
         }
+        writer.push(ramp_steps, cruise_interval);
     }
-
-    // The interior points, from `high` in N − 2 equal steps of φ (the last one short of the top).
-    let interior = i32::try_from(N.wrapping_sub(2)).unwrap_or(1).max(1);
-    let spacing = top.wrapping_sub(high).checked_div(interior).unwrap_or(0);
-    let mut position = high;
-    for _ in 2..N {
-        let rate = rate_at(position);
-        position = position.wrapping_add(spacing);
-        let (time, distance_q8) = curve.place(rate);
-        let Ok(step) = u16::try_from(distance_q8 >> 8) else { break };
-        if step >= ramp_steps {
-            break;
-        }
-        if step <= writer.last_step {
-            continue;
-        }
-        // One Newton step to x = k + ½: Δn = (dn/dx)·Δx = acceleration/n · Δx.
-        let fraction = distance_q8 & 0xFF;
-        let correction = mul_div_floor(
-            curve.acceleration(time, rate),
-            fraction.abs_diff(1 << 7),
-            rate << 8,
-        )
-        .unwrap_or(u32::MAX);
-        let midpoint_rate = if fraction < 1 << 7 {
-            rate.saturating_add(correction)
-        } else {
-            rate.saturating_sub(correction)
-        }
-        .clamp(start_rate, target_rate);
-        // The rate is at least n_s, so the interval fits c_0 ..= c_s.
-        let interval = u16::try_from(params.timer_hz.div_ceil(midpoint_rate))
-            .unwrap_or(u16::MAX)
-            .clamp(cruise_interval, writer.last_interval);
-        writer.push(step, interval);
-    }
-    writer.push(ramp_steps, cruise_interval);
     Ok(Ends {
         start_interval,
         cruise_interval,
@@ -425,12 +382,27 @@ mod tests {
     #[test]
     fn constants_should_match_their_formulas() {
         let q16 = |value: f64| (value * 65_536.0).round();
-        assert_eq!(f64::from(LN2_OVER_FIVE_Q16), q16(core::f64::consts::LN_2 / 5.0));
         let area = 1.0 - (1.0 - (-5f64).exp()) / 5.0;
         assert_eq!(f64::from(EXP_AREA_Q16), q16(area));
         assert_eq!(f64::from(EXP_AREA_EXCESS_Q16), q16(1.0 / area - 1.0));
-        assert_eq!(f64::from(EXP_TAIL_Q16), q16((-5f64).exp()));
         assert_eq!(f64::from(ONE_FIFTH_Q16), q16(0.2));
+        assert_eq!(f64::from(EXP_AREA_SCALE_Q16), q16(1.0 / (5.0 * area)));
+        assert_eq!(f64::from(EXP_MINUS_ONE_Q16), q16((-1f64).exp()));
+        let mut factorial = 1.0;
+        for (index, term) in FACTORIALS_Q16.iter().enumerate() {
+            factorial *= (index + 2) as f64;
+            assert_eq!(f64::from(*term), q16(1.0 / factorial));
+        }
+    }
+
+    #[test]
+    fn exp_series_should_match_f64() {
+        for w in (1u16..u16::MAX).step_by(101) {
+            let x = f64::from(w) / 65_536.0;
+            let exact = ((-x).exp() - 1.0 + x) / (x * x);
+            let got = f64::from(exp_series_q16(w)) / 65_536.0;
+            assert!((got - exact).abs() < 1e-4, "{w}: {got} {exact}");
+        }
     }
 
     #[test]
@@ -447,22 +419,36 @@ mod tests {
     }
 
     #[test]
-    fn place_should_follow_the_curves() {
-        let curve = |profile| setup(&params(profile)).unwrap().curve.unwrap();
-        // Linear at 1100 steps/s: (1100² − 200²)/8000 = 146.25 steps, u = 0.5.
-        let (time, distance_q8) = curve(Profile::Linear { accel_steps_per_s2: 4000 }).place(1100);
-        assert_eq!(time, 1 << 15);
-        assert!((f64::from(distance_q8) / 256.0 - 146.25).abs() < 0.1, "{distance_q8}");
-        // S-curve at the middle rate: u = ½, x = T·(n_s/2 + Δ·(1/8 − 1/32)) = 181.27 steps.
-        let (time, distance_q8) = curve(Profile::SCurve { accel_steps_per_s2: 4000 }).place(1100);
-        assert!((i32::from(time) - (1 << 15)).abs() <= 1, "{time}");
-        let expected = 0.675 * (100.0 + 1800.0 * (0.125 - 0.031_25));
-        assert!((f64::from(distance_q8) / 256.0 - expected).abs() < 0.2, "{distance_q8}");
-        // Exponential at 1100 steps/s: e^{−5u} = ½, u = ln 2 / 5; x = τ·(n_0·ln 2 − Δ/2).
-        let (time, distance_q8) = curve(Profile::Exponential { tau_ms: 100 }).place(1100);
-        assert!((f64::from(time) / 65_536.0 - core::f64::consts::LN_2 / 5.0).abs() < 1e-4);
-        let expected = 0.1 * (2000.0 * core::f64::consts::LN_2 - 900.0);
-        assert!((f64::from(distance_q8) / 256.0 - expected).abs() < 0.2, "{distance_q8}");
+    fn curves_should_match_the_closed_forms() {
+        for profile in [
+            Profile::Linear { accel_steps_per_s2: 4000 },
+            Profile::SCurve { accel_steps_per_s2: 4000 },
+            Profile::Exponential { tau_ms: 100 },
+        ] {
+            let (curve, _) = setup(&params(profile)).unwrap().curve.unwrap();
+            let (duration, rise, area): (f64, fn(f64) -> f64, fn(f64) -> f64) = match profile {
+                Profile::Linear { .. } => (0.45, |u| u, |u| u * u / 2.0),
+                Profile::SCurve { .. } => {
+                    (0.675, |u| 3.0 * u * u - 2.0 * u.powi(3), |u| u.powi(3) - u.powi(4) / 2.0)
+                }
+                Profile::Exponential { .. } => {
+                    (0.5, |u| 1.0 - (-5.0 * u).exp(), |u| u - (1.0 - (-5.0 * u).exp()) / 5.0)
+                }
+            };
+            for time in (0..u16::MAX).step_by(997).chain([1, 3, 100, 13_107, 13_108]) {
+                let u = f64::from(time) / 65_536.0;
+                let (got_rise, got_distance) = curve.at(time);
+                let distance = duration * (200.0 * u + 1800.0 * area(u));
+                assert!((f64::from(got_rise) / 65_536.0 - rise(u)).abs() < 1e-4, "{profile:?} {u}");
+                // Within a hundredth of a step near the start, a thousandth of the ramp later.
+                let tolerance = (distance * 1e-3).max(0.01);
+                assert!(
+                    (f64::from(got_distance) / 256.0 - distance).abs() < tolerance,
+                    "{profile:?} u={u}: {} {distance}",
+                    f64::from(got_distance) / 256.0
+                );
+            }
+        }
     }
 
     #[test]
