@@ -31,6 +31,14 @@ impl System for AvrBoard {
         clock::now_ms()
     }
 
+    fn idle(&mut self) {
+        clock::idle();
+    }
+
+    fn asleep_ms(&mut self) -> u32 {
+        clock::asleep_ms()
+    }
+
     fn delay_us(&mut self, us: u16) {
         // Four cycles per loop of `delay_cycles`; 16 cycles per microsecond.
         avr_device::asm::delay_cycles(u32::from(us) * (chip::CPU_HZ / 1_000_000));
@@ -96,8 +104,13 @@ impl Motors for AvrBoard {
 }
 
 impl Board for AvrBoard {
+    type Sine = crate::sine::FlashSine;
     type Link = Uart;
     type Bus = Twi;
+
+    fn sine(&self) -> Self::Sine {
+        crate::sine::FlashSine
+    }
 
     fn link(&mut self) -> &mut Uart {
         &mut self.uart

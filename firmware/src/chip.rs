@@ -527,3 +527,23 @@ pub fn stepper_fault(index: usize) -> bool {
         false
     }
 }
+
+/// Idle sleep until the next interrupt (SE and SM = idle in SMCR on the ATmega328P, in MCUCR on
+/// the ATmega16/32); the CPU stops, the timers, the UART and the TWI run on.
+pub fn idle() {
+    let dp = peripherals();
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        dp.CPU.smcr.write(|w| w.bits(1)); // SE, SM = 000 (idle)
+        avr_device::asm::sleep();
+        dp.CPU.smcr.write(|w| w.bits(0));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        const SE: u8 = 1 << 6;
+        const SM_MASK: u8 = 0b1011_0000;
+        dp.CPU.mcucr.modify(|r, w| w.bits((r.bits() & !SM_MASK) | SE));
+        avr_device::asm::sleep();
+        dp.CPU.mcucr.modify(|r, w| w.bits(r.bits() & !SE));
+    }
+}

@@ -5,6 +5,10 @@ use core::cell::Cell;
 use avr_device::interrupt::{self, Mutex};
 
 static MILLIS: Mutex<Cell<u32>> = Mutex::new(Cell::new(0));
+/// Milliseconds whose tick found the MCU asleep.
+static ASLEEP: Mutex<Cell<u32>> = Mutex::new(Cell::new(0));
+/// The main loop is about to sleep (set before `sleep`, cleared after).
+static SLEEPING: Mutex<Cell<bool>> = Mutex::new(Cell::new(false));
 
 /// Starts the tick.
 pub fn init() {
@@ -16,7 +20,23 @@ pub fn on_tick() {
     interrupt::free(|cs| {
         let millis = MILLIS.borrow(cs);
         millis.set(millis.get().wrapping_add(1));
+        if SLEEPING.borrow(cs).get() {
+            let asleep = ASLEEP.borrow(cs);
+            asleep.set(asleep.get().wrapping_add(1));
+        }
     });
+}
+
+/// Sleeps until the next interrupt; the tick that ends it counts as a millisecond asleep.
+pub fn idle() {
+    interrupt::free(|cs| SLEEPING.borrow(cs).set(true));
+    crate::chip::idle();
+    interrupt::free(|cs| SLEEPING.borrow(cs).set(false));
+}
+
+/// Milliseconds spent asleep since start-up.
+pub fn asleep_ms() -> u32 {
+    interrupt::free(|cs| ASLEEP.borrow(cs).get())
 }
 
 /// Milliseconds since start-up (wrapping).

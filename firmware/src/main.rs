@@ -12,11 +12,12 @@
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
-#![feature(abi_avr_interrupt)]
+#![feature(abi_avr_interrupt, asm_experimental_arch)]
 
 mod board;
 mod chip;
 mod clock;
+mod sine;
 mod stepper;
 mod twi;
 mod uart;
@@ -51,6 +52,10 @@ fn main() -> ! {
     module.start(&mut board, reset_cause);
     loop {
         module.poll(&mut board);
+        // Everything received is handled: sleep until the next interrupt — a byte, the
+        // millisecond tick (which paces scans and timeouts), a step (energy management, seed
+        // §6.5.1). A byte that arrives just before `sleep` waits at most one tick.
+        emr_module::board::System::idle(&mut board);
     }
 }
 

@@ -33,8 +33,14 @@ pub const MAP_GRID: u16 = 0x4440;
 /// The largest local-map grid in bytes (1 bit per cell).
 pub const MAP_GRID_MAX_BYTES: u16 = 0x0800;
 
+/// The samples of the last scan ([eeprom §7](../../../docs/eeprom.md#7-scan-samples)).
+pub const RANGES: u16 = 0x4C40;
+
+/// Pages of the sample region: 12 samples of 5 bytes per page, at most 1,024 samples.
+pub const RANGES_PAGES: u16 = 86;
+
 /// The first byte after the regions this layout defines (the rest is free).
-pub const FREE_BASE: u16 = 0x4C40;
+pub const FREE_BASE: u16 = RANGES + RANGES_PAGES * PAGE_BYTES;
 
 /// The number of sensor inputs a directory maps (1 ..= 32).
 pub const SENSOR_INPUTS: u8 = 32;
@@ -63,7 +69,7 @@ const _: () = assert!(STARTUP[0] % PAGE_BYTES == 0 && STARTUP[1] % PAGE_BYTES ==
 const _: () = assert!(STARTUP[1] + PAGE_BYTES <= BANKS_BASE);
 const _: () = assert!(BANKS_BASE + 2 * (BANK_COUNT as u16) * IMAGE_MAX_BYTES == MAP_HEADER);
 const _: () = assert!(MAP_HEADER + PAGE_BYTES == MAP_GRID);
-const _: () = assert!(MAP_GRID + MAP_GRID_MAX_BYTES == FREE_BASE);
+const _: () = assert!(MAP_GRID + MAP_GRID_MAX_BYTES == RANGES);
 const _: () = assert!(FREE_BASE <= CAPACITY_BYTES);
 const _: () = assert!(IMAGE_MAX_BYTES % PAGE_BYTES == 0 && BANKS_BASE % PAGE_BYTES == 0);
 

@@ -388,9 +388,10 @@ impl State {
             Request::Motor(motor, command) => self.motor(board, motor, command),
             Request::Scan => self.start_scan(board).map(Response::ScanStarted),
             Request::GetScanConfig => Ok(Response::ScanConfig(self.scan.config)),
-            Request::SetScanConfig(config) => {
-                self.set_scan_config(config).map(Response::ScanConfig)
-            }
+            Request::SetScanConfig(config) => self.check_scan_config(&config, board).map(|()| {
+                self.scan.config = config;
+                Response::ScanConfig(config)
+            }),
             Request::Ranges { first } => match self.ranges(board, first, payload) {
                 Ok(len) => return Answer::InPlace(len),
                 Err(reply) => Err(reply),
@@ -853,23 +854,6 @@ impl State {
             return Err(ErrorReply::bad_argument(6));
         }
         Ok(())
-    }
-
-    fn set_scan_config(
-        &mut self,
-        config: emr_proto::ScanConfig,
-    ) -> Result<emr_proto::ScanConfig, ErrorReply> {
-        // The size check needs the sine table's type only; the reference table has the same
-        // geometry as every other.
-        if config.points() > scan::MAX_POINTS {
-            return Err(ErrorReply::bad_argument(2));
-        }
-        let max_range = scan::max_range_mm(self.head_model());
-        if scan::rasteriser(&config, max_range, emr_localmap::BuiltinSineTable).is_none() {
-            return Err(ErrorReply::bad_argument(6));
-        }
-        self.scan.config = config;
-        Ok(config)
     }
 
     /// Steps per head revolution of motor 1 in its current mode.

@@ -22,15 +22,14 @@ use emr_eeprom::EepromRead;
 use emr_localmap::{GridKind as MapKind, Rasteriser, Sample, SineTable};
 use emr_proto::{GridKind, Quality, RangeSample, ScanConfig, ScanMode};
 
-/// Where the scan's samples live in the EEPROM (`docs/eeprom.md` §7): the first page after the
-/// local map's grid.
-pub const RANGES_BASE: u16 = 0x4C40;
+/// Where the scan's samples live in the EEPROM (`docs/eeprom.md` §7).
+pub const RANGES_BASE: u16 = emr_eeprom::layout::RANGES;
 /// Samples per EEPROM page (5 bytes each, 60 of the 64 bytes used).
 pub const SAMPLES_PER_PAGE: u16 = 12;
 /// The most samples a scan takes (86 pages).
 pub const MAX_POINTS: u16 = 1024;
 /// The most bytes of a local map the EEPROM's map region holds (`docs/eeprom.md` §6).
-pub const MAP_GRID_MAX_BYTES: u16 = 2048;
+pub const MAP_GRID_MAX_BYTES: u16 = emr_eeprom::layout::MAP_GRID_MAX_BYTES;
 
 const _: () = assert!(RANGES_BASE % 64 == 0);
 const _: () = assert!(
