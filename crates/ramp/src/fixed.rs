@@ -57,11 +57,9 @@ pub(crate) fn mul_q32(x: u32, y: u32) -> u32 {
 /// `floor(x·y / divisor)`, exact, without a 64-bit type; `u32::MAX` when the quotient does
 /// not fit (or `divisor` is zero).
 ///
-/// Binary long division of `x·y` with the multiplication folded in: the bits of `y` are taken
-/// from the top, and (quotient, remainder) of the product so far is doubled and, at a set bit,
-/// increased by `(x / divisor, x mod divisor)`, reducing the remainder below `divisor` after
-/// each addition. Reductions compare against `divisor − remainder`, so no intermediate exceeds
-/// 32 bits.
+/// The 64-bit product is formed from four 16×16-bit products as a pair of 32-bit halves, then
+/// divided by restoring long division: the dividend shifts left through the pair one bit per
+/// round, and quotient bits enter the low half from below.
 ///
 /// # Rounding
 ///
@@ -69,42 +67,49 @@ pub(crate) fn mul_q32(x: u32, y: u32) -> u32 {
 ///
 /// # Cost
 ///
-/// One 32-bit division, then 32 rounds of a few 32-bit additions and comparisons.
+/// Four 16×16-bit products and 32 rounds of a 64-bit shift, a comparison and a subtraction.
 #[inline(never)]
 pub(crate) fn mul_div_floor(x: u32, y: u32, divisor: u32) -> u32 {
-    let Some(whole) = x.checked_div(divisor) else { return u32::MAX };
-    // x − whole·divisor, computed without a second division.
-    let part = x.wrapping_sub(whole.wrapping_mul(divisor));
-    let mut quotient: u32 = 0;
-    let mut remainder: u32 = 0;
-    let mut bits = y;
+    let (mut high, mut low) = mul_wide(x, y);
+    if high >= divisor {
+        return u32::MAX;
+    }
     let mut rounds: u8 = 32;
     while rounds != 0 {
-        // Invariant: remainder < divisor, and (bits of y so far)·x = quotient·divisor + remainder.
-        let Some(doubled) = quotient.checked_add(quotient) else { return u32::MAX };
-        quotient = doubled;
-        remainder = add_mod(remainder, remainder, divisor, &mut quotient);
-        if bits & 0x8000_0000 != 0 {
-            let Some(sum) = quotient.checked_add(whole) else { return u32::MAX };
-            quotient = sum;
-            remainder = add_mod(remainder, part, divisor, &mut quotient);
+        // high < divisor before the shift. If its top bit falls out, the shifted value (with
+        // that bit) exceeds divisor and the wrapping subtraction gives the true remainder.
+        let overflow = high & 0x8000_0000 != 0;
+        high <<= 1;
+        if low & 0x8000_0000 != 0 {
+            high |= 1;
         }
-        bits <<= 1;
+        low <<= 1;
+        if overflow || high >= divisor {
+            high = high.wrapping_sub(divisor);
+            low |= 1;
+        }
         rounds = rounds.wrapping_sub(1);
     }
-    quotient
+    low
 }
 
-/// `(a + b) mod divisor` for `a, b < divisor`, counting a wrap into `quotient` (saturating).
-fn add_mod(a: u32, b: u32, divisor: u32, quotient: &mut u32) -> u32 {
-    // b < divisor, so the gap is positive; a >= gap means a + b >= divisor.
-    let gap = divisor.wrapping_sub(b);
-    if a >= gap {
-        *quotient = quotient.saturating_add(1);
-        a.wrapping_sub(gap)
-    } else {
-        a.wrapping_add(b)
+/// `x·y` as its high and low 32-bit halves.
+///
+/// # Overflow
+///
+/// None: the halves hold the exact 64-bit product.
+fn mul_wide(x: u32, y: u32) -> (u32, u32) {
+    let (x_low, x_high) = (low_half(x), high_half(x));
+    let (y_low, y_high) = (low_half(y), high_half(y));
+    // x·y = hh·2^32 + (hl + lh)·2^16 + ll, the middle terms added in two 32-bit steps.
+    let mut high = mul16(x_high, y_high);
+    let mut low = mul16(x_low, y_low);
+    for middle in [mul16(x_high, y_low), mul16(x_low, y_high)] {
+        let (sum, carry) = low.overflowing_add(middle << 16);
+        low = sum;
+        high = high.wrapping_add(u32::from(high_half(middle))).wrapping_add(u32::from(carry));
     }
+    (high, low)
 }
 
 /// The high 16 bits of `value`.
@@ -172,8 +177,20 @@ pub(crate) fn exp2_mitchell(power_q16: u32) -> u32 {
 mod tests {
     use super::*;
 
-    const VALUES: [u32; 12] =
-        [0, 1, 2, 3, 255, 0xFFFF, 0x1_0000, 0x1_0001, 1_000_000, 0x7FFF_FFFF, 0x8000_0000, u32::MAX];
+    const VALUES: [u32; 12] = [
+        0,
+        1,
+        2,
+        3,
+        255,
+        0xFFFF,
+        0x1_0000,
+        0x1_0001,
+        1_000_000,
+        0x7FFF_FFFF,
+        0x8000_0000,
+        u32::MAX,
+    ];
 
     #[test]
     fn mul_q16_should_equal_the_wide_product() {

@@ -172,6 +172,12 @@ pub struct Planner<const POINTS: usize = 12> {
     segments: [Segment; POINTS],
 }
 
+/// The low 16 bits of `value`.
+fn low_bits(value: u32) -> u16 {
+    let [low, high, _, _] = value.to_le_bytes();
+    u16::from_le_bytes([low, high])
+}
+
 impl Direction {
     /// The other direction.
     #[must_use]
@@ -245,17 +251,19 @@ impl<const POINTS: usize> Planner<POINTS> {
         self.segment_at(index.wrapping_add(1)).start.wrapping_sub(self.segment_at(index).start)
     }
 
+    /// `D = q·L + r`, the interval drop of segment `index` (0 past the end).
+    fn drop(&self, index: usize) -> u16 {
+        let segment = self.segment_at(index);
+        // D = c_i − c_{i+1} <= c_s < 2^16: the sum cannot wrap.
+        segment.quotient.wrapping_mul(self.length(index)).wrapping_add(segment.remainder)
+    }
+
     /// `c_i` of every support point, from `c_s` down, in the walk's exact arithmetic.
     fn point_intervals(&self) -> impl Iterator<Item = u16> + '_ {
         let count = usize::from(self.last_point).saturating_add(1);
-        (0..count).scan(u32::from(self.start_interval), move |interval, index| {
-            let current = u16::try_from(*interval).unwrap_or(u16::MAX);
-            let segment = self.segment_at(index);
-            // D = q·L + r <= c_s < 2^16.
-            let drop = u32::from(segment.quotient)
-                .wrapping_mul(u32::from(self.length(index)))
-                .wrapping_add(u32::from(segment.remainder));
-            *interval = interval.saturating_sub(drop);
+        (0..count).scan(self.start_interval, move |interval, index| {
+            let current = *interval;
+            *interval = interval.wrapping_sub(self.drop(index));
             Some(current)
         })
     }
@@ -349,6 +357,7 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// Steps left to the target in the current direction (negative: it is behind), from the
     /// plan.
+    #[inline(never)]
     fn remaining(&self) -> i32 {
         // Every count is below 2^31 for targets within i32::MAX, so wrapping is exact.
         let later = i32::from(self.accelerate_steps)
@@ -365,55 +374,44 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// Replaces the plan by the one for `remaining` steps to go in the current direction,
     /// from the current ramp index and speed limit (see the module docs).
+    #[inline(never)]
     fn plan(&mut self, remaining: i32) {
         let level = self.level;
-        let margin = remaining.wrapping_sub(i32::from(level));
-        self.accelerate_steps = 0;
-        self.cruise_steps = 0;
-        self.decelerate_steps = 0;
+        let mut margin = remaining.wrapping_sub(i32::from(level));
         self.reverse = false;
-        if level != 0 && (margin <= 0 || level > self.level_cap) {
+        // The ramp index the accelerate-cruise-decelerate parts start from.
+        let mut base = level;
+        let braking = level != 0 && (margin <= 0 || level > self.level_cap);
+        if braking {
             // Brake first: to a stop (then reverse if the target is behind), or down to the limit.
             if margin <= 0 {
                 self.reverse = margin != 0;
-                self.plan_from_rest_level(0, margin.saturating_neg());
-                self.phase_left = level;
+                margin = margin.saturating_neg();
+                base = 0;
             } else {
-                self.plan_from_rest_level(self.level_cap, margin);
-                self.phase_left = level.wrapping_sub(self.level_cap);
+                base = self.level_cap;
             }
+            // base < level in both cases.
+            self.phase_left = level.wrapping_sub(base);
             self.phase = Phase::Decelerate;
-            return;
-        }
-        let mut margin = margin;
-        if margin <= 0 {
-            // At standstill (`j = 0 <= cap` here): stay, or turn towards a target behind.
-            if margin == 0 {
-                self.phase = Phase::Rest;
-                self.phase_left = 0;
-                return;
-            }
+        } else if margin < 0 {
+            // At standstill (`j = 0 <= cap` here): turn towards a target behind.
             self.direction = self.direction.reversed();
             margin = margin.saturating_neg();
         }
-        self.plan_from_rest_level(level, margin);
-        self.phase_left = 0;
-        self.advance();
-    }
-
-    /// Accelerate, cruise and decelerate parts from ramp index `level` (at most the limit) with
-    /// `margin = R − level >= 0`.
-    fn plan_from_rest_level(&mut self, level: u16, margin: i32) {
-        let room = self.level_cap.saturating_sub(level);
-        // ⌊m/2⌋ >= 0 fits u16 after the `min` with `room`.
+        // Accelerate a = min(cap − base, ⌊m/2⌋), cruise m − 2a, decelerate base + a; m >= 0.
+        let room = self.level_cap.saturating_sub(base);
         let half = u32::try_from(margin >> 1).unwrap_or(0);
         let accelerate = u16::try_from(half.min(u32::from(room))).unwrap_or(0);
         self.accelerate_steps = accelerate;
-        // m − 2a >= 0 and below 2^31.
-        self.cruise_steps = u32::try_from(margin.max(0))
-            .unwrap_or(0)
-            .wrapping_sub(u32::from(accelerate).wrapping_mul(2));
-        self.decelerate_steps = level.wrapping_add(accelerate);
+        self.cruise_steps =
+            u32::try_from(margin).unwrap_or(0).wrapping_sub(u32::from(accelerate).wrapping_mul(2));
+        self.decelerate_steps = base.wrapping_add(accelerate);
+        if !braking {
+            // With m = 0 (and so j = 0) every part is empty: the planner rests.
+            self.phase_left = 0;
+            self.advance();
+        }
     }
 
     /// Caches segment `index` (from support point `index` to `index + 1`) for the walk, with
@@ -505,11 +503,16 @@ impl<const POINTS: usize> Planner<POINTS> {
         let last = usize::from(self.last_point);
         let level = level.min(self.segment_at(last).start);
         // The segment with k_i <= j < k_{i+1}; at the top J, the last real segment (at its end).
-        let index = (0..last).rev().find(|&i| self.segment_at(i).start <= level).unwrap_or(0);
-        let start_interval = self.point_intervals().nth(index).unwrap_or(self.start_interval);
+        let mut index: usize = 0;
+        let mut interval = self.start_interval;
+        while index.wrapping_add(1) < last && self.segment_at(index.wrapping_add(1)).start <= level
+        {
+            interval = interval.wrapping_sub(self.drop(index));
+            index = index.wrapping_add(1);
+        }
         self.load_segment(index);
         self.level = level;
-        self.interval = start_interval;
+        self.interval = interval;
         if last == 0 {
             return;
         }
@@ -525,33 +528,25 @@ impl<const POINTS: usize> Planner<POINTS> {
         self.interval = self.interval.wrapping_sub(u16::try_from(whole).unwrap_or(0));
     }
 
-    /// The highest ramp index whose interval is at least `min_interval` (0 if none is).
+    /// The highest ramp index whose interval is at least `min_interval` (`c_0 ..= c_s`).
     fn level_for_interval(&self, min_interval: u16) -> u16 {
         let last = usize::from(self.last_point);
-        if self.cruise_interval >= min_interval {
-            return self.segment_at(last).start;
-        }
-        let mut found = 0;
-        for (index, interval) in self.point_intervals().enumerate().take(last) {
-            if interval < min_interval {
-                break;
+        let mut interval = self.start_interval;
+        for index in 0..last {
+            let drop = self.drop(index);
+            // c_{i+1} = c_i − D; c_i >= min holds from the previous round (c_s >= min).
+            let margin = interval.wrapping_sub(min_interval);
+            if drop > margin {
+                // c_{i+1} < min: the largest offset o < L with floor(D·o / L) <= c_i − min,
+                // o = ((margin + 1)·L − 1) / D; (margin + 1)·L <= 2^32 − 2^17 + 1.
+                let length = u32::from(self.length(index));
+                let bound = u32::from(margin).wrapping_add(1).wrapping_mul(length).wrapping_sub(1);
+                let offset = bound.checked_div(u32::from(drop)).unwrap_or(0);
+                return self.segment_at(index).start.wrapping_add(low_bits(offset));
             }
-            // c_i >= min: the largest offset o < L with floor(D·o / L) <= c_i − min.
-            let segment = self.segment_at(index);
-            let length = self.length(index);
-            let drop = u32::from(segment.quotient)
-                .wrapping_mul(u32::from(length))
-                .wrapping_add(u32::from(segment.remainder));
-            let margin = u32::from(interval.wrapping_sub(min_interval));
-            // (margin + 1)·L <= 2^32 − 2^17 + 1: no overflow.
-            let bound = margin.wrapping_add(1).wrapping_mul(u32::from(length)).wrapping_sub(1);
-            let offset = bound
-                .checked_div(drop)
-                .unwrap_or(u32::MAX)
-                .min(u32::from(length).saturating_sub(1));
-            found = segment.start.wrapping_add(u16::try_from(offset).unwrap_or(0));
+            interval = interval.wrapping_sub(drop);
         }
-        found
+        self.segment_at(last).start
     }
 
     /// The interval of `rate_steps_per_s`, `ceil(timer_hz / rate)`, checked against the

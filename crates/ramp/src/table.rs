@@ -149,9 +149,9 @@ impl Curve {
                     (rise, mul_q16(bend_q32, EXP_AREA_SCALE_Q16))
                 } else {
                     // e^{−v} = e^{−w}·e^{−1}^whole, at least e^{−5} > 0 in Q16.
-                    let mut decay = ONE_Q16.wrapping_sub(u32::from(w)).wrapping_add(u32::from(
-                        high_half(bend_q32),
-                    ));
+                    let mut decay = ONE_Q16
+                        .wrapping_sub(u32::from(w))
+                        .wrapping_add(u32::from(high_half(bend_q32)));
                     for _ in 0..whole {
                         decay = mul_q16(decay, EXP_MINUS_ONE_Q16);
                     }
@@ -161,8 +161,8 @@ impl Curve {
                     let v = u32::from(time).wrapping_mul(5);
                     let area = u16::try_from(mul_q16(v.wrapping_sub(rise), ONE_FIFTH_Q16))
                         .unwrap_or(u16::MAX);
-                    let area_q32 = (u32::from(area) << 16)
-                        .wrapping_add(mul16(area, EXP_AREA_EXCESS_Q16));
+                    let area_q32 =
+                        (u32::from(area) << 16).wrapping_add(mul16(area, EXP_AREA_EXCESS_Q16));
                     (u16::try_from(rise).unwrap_or(u16::MAX), area_q32)
                 }
             }
@@ -426,7 +426,8 @@ mod tests {
             Profile::Exponential { tau_ms: 100 },
         ] {
             let (curve, _) = setup(&params(profile)).unwrap().curve.unwrap();
-            let (duration, rise, area): (f64, fn(f64) -> f64, fn(f64) -> f64) = match profile {
+            type Shape = fn(f64) -> f64;
+            let (duration, rise, area): (f64, Shape, Shape) = match profile {
                 Profile::Linear { .. } => (0.45, |u| u, |u| u * u / 2.0),
                 Profile::SCurve { .. } => {
                     (0.675, |u| 3.0 * u * u - 2.0 * u.powi(3), |u| u.powi(3) - u.powi(4) / 2.0)
