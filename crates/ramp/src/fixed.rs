@@ -112,6 +112,21 @@ fn mul_wide(x: u32, y: u32) -> (u32, u32) {
     (high, low)
 }
 
+/// `ceil(numerator / denominator)` as `(numerator − 1) / denominator + 1` for a numerator of at
+/// least one: one division, no remainder. A zero denominator gives 0.
+///
+/// # Rounding
+///
+/// Up.
+#[inline(never)]
+pub(crate) fn div_ceil(numerator: u32, denominator: u32) -> u32 {
+    // numerator >= 1 (the callers' timer frequency), so the quotient is below u32::MAX.
+    numerator
+        .wrapping_sub(1)
+        .checked_div(denominator)
+        .map_or(0, |quotient| quotient.wrapping_add(1))
+}
+
 /// The high 16 bits of `value`.
 pub(crate) fn high_half(value: u32) -> u16 {
     let [_, _, low, high] = value.to_le_bytes();
@@ -206,6 +221,18 @@ mod tests {
             }
         }
         assert_eq!(mul_fraction(u16::MAX, u16::MAX), u16::MAX - 1);
+    }
+
+    #[test]
+    fn div_ceil_should_round_up() {
+        for numerator in VALUES {
+            for denominator in VALUES.iter().copied().filter(|&d| d != 0) {
+                if numerator != 0 {
+                    assert_eq!(div_ceil(numerator, denominator), numerator.div_ceil(denominator));
+                }
+            }
+        }
+        assert_eq!(div_ceil(5, 0), 0);
     }
 
     #[test]

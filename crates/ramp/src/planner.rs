@@ -47,6 +47,7 @@
 //! Bresenham accumulator (adding `r`, modulo `L`) wraps; walking backwards undoes exactly that,
 //! so up and down are bit-for-bit mirror images.
 
+use crate::fixed::div_ceil;
 use crate::table::{Segment, build};
 use crate::{Params, PlanError};
 
@@ -555,7 +556,7 @@ impl<const POINTS: usize> Planner<POINTS> {
         if rate_steps_per_s == 0 {
             return Err(PlanError::ZeroRate);
         }
-        let interval = self.timer_hz.div_ceil(rate_steps_per_s);
+        let interval = div_ceil(self.timer_hz, rate_steps_per_s);
         if interval > u32::from(self.start_interval) || interval < u32::from(self.cruise_interval) {
             return Err(PlanError::RateOutOfRange);
         }

@@ -41,8 +41,8 @@
 //! of the curve per support point, each a few 16×16-bit products (more for the exponential).
 
 use crate::fixed::{
-    ONE_Q16, exp2_mitchell, high_half, log2_mitchell_q16, mul_div_floor, mul_fraction, mul_q16,
-    mul_q32, mul16,
+    ONE_Q16, div_ceil, exp2_mitchell, high_half, log2_mitchell_q16, mul_div_floor, mul_fraction,
+    mul_q16, mul_q32, mul16,
 };
 use crate::{MAX_RATE_STEPS_PER_S, Params, PlanError, Profile};
 
@@ -241,8 +241,8 @@ fn setup(params: &Params) -> Result<Setup, PlanError> {
     }
     // Rates are non-zero, so the divisions are defined; c_0 <= c_s.
     let start_interval =
-        u16::try_from(timer_hz.div_ceil(start_rate)).map_err(|_| PlanError::IntervalTooLong)?;
-    let cruise_interval = u16::try_from(timer_hz.div_ceil(target_rate)).unwrap_or(u16::MAX);
+        u16::try_from(div_ceil(timer_hz, start_rate)).map_err(|_| PlanError::IntervalTooLong)?;
+    let cruise_interval = u16::try_from(div_ceil(timer_hz, target_rate)).unwrap_or(u16::MAX);
     let mut setup = Setup { start_interval, cruise_interval: start_interval, curve: None };
     if start_interval == cruise_interval {
         return Ok(setup);
@@ -253,7 +253,7 @@ fn setup(params: &Params) -> Result<Setup, PlanError> {
     let (double_mean, length, start_acceleration) = match shape {
         Shape::Linear => (double_mean, (span, double_mean << 7, steepness), steepness),
         Shape::SCurve => {
-            (double_mean, (span.wrapping_mul(3), double_mean << 6, steepness), steepness)
+            (double_mean, ((span << 1).wrapping_add(span), double_mean << 6, steepness), steepness)
         }
         Shape::Exponential => {
             // T·n̄·256 = τ_ms/200 · n̄ · 256 = τ_ms · 2n̄ · 16/25; a_0 = Δ/τ.
@@ -336,22 +336,33 @@ pub(crate) fn build<const N: usize>(
         let spacing = high.wrapping_sub(low).checked_div(interior).unwrap_or(0);
         let mut position = low;
         let mut step: u16 = 1;
-        for _ in 2..N {
-            if step >= ramp_steps {
-                break;
+        // Interior candidates left; then the last point (J, c_0).
+        let mut left = N.wrapping_sub(2);
+        loop {
+            let done = left == 0 || step >= ramp_steps;
+            if done {
+                step = ramp_steps;
             }
+            // J is above every interior step, so the last point is always written.
             if step > writer.last_step {
-                // The rate at x = k + ½ is at least n_s > 0.
-                let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
-                let interval = u16::try_from(params.timer_hz.div_ceil(rate.max(1)))
-                    .unwrap_or(u16::MAX)
-                    .clamp(cruise_interval, writer.last_interval);
+                let interval = if done {
+                    cruise_interval
+                } else {
+                    // The rate at x = k + ½ is at least n_s >= 1.
+                    let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
+                    u16::try_from(div_ceil(params.timer_hz, rate))
+                        .unwrap_or(u16::MAX)
+                        .clamp(cruise_interval, writer.last_interval)
+                };
                 writer.push(step, interval);
             }
+            if done {
+                break;
+            }
+            left = left.wrapping_sub(1);
             position = position.wrapping_add(spacing);
             step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
         }
-        writer.push(ramp_steps, cruise_interval);
     }
     Ok(Ends {
         start_interval,
