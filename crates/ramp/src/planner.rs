@@ -531,23 +531,27 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// The highest ramp index whose interval is at least `min_interval` (`c_0 ..= c_s`).
     fn level_for_interval(&self, min_interval: u16) -> u16 {
-        let last = usize::from(self.last_point);
+        let points = self.segments.get(..=usize::from(self.last_point)).unwrap_or(&[]);
         let mut interval = self.start_interval;
-        for index in 0..last {
-            let drop = self.drop(index);
-            // c_{i+1} = c_i − D; c_i >= min holds from the previous round (c_s >= min).
+        for pair in points.windows(2) {
+            let &[segment, next] = pair else { break };
+            let length = next.start.wrapping_sub(segment.start);
+            // D = q·L + r = c_i − c_{i+1} <= c_s; c_i >= min from the previous round (c_s >= min).
+            let drop = segment.quotient.wrapping_mul(length).wrapping_add(segment.remainder);
             let margin = interval.wrapping_sub(min_interval);
             if drop > margin {
                 // c_{i+1} < min: the largest offset o < L with floor(D·o / L) <= c_i − min,
                 // o = ((margin + 1)·L − 1) / D; (margin + 1)·L <= 2^32 − 2^17 + 1.
-                let length = u32::from(self.length(index));
-                let bound = u32::from(margin).wrapping_add(1).wrapping_mul(length).wrapping_sub(1);
+                let bound = u32::from(margin)
+                    .wrapping_add(1)
+                    .wrapping_mul(u32::from(length))
+                    .wrapping_sub(1);
                 let offset = bound.checked_div(u32::from(drop)).unwrap_or(0);
-                return self.segment_at(index).start.wrapping_add(low_bits(offset));
+                return segment.start.wrapping_add(low_bits(offset));
             }
             interval = interval.wrapping_sub(drop);
         }
-        self.segment_at(last).start
+        points.last().map_or(0, |point| point.start)
     }
 
     /// The interval of `rate_steps_per_s`, `ceil(timer_hz / rate)`, checked against the
@@ -560,7 +564,8 @@ impl<const POINTS: usize> Planner<POINTS> {
         if interval > u32::from(self.start_interval) || interval < u32::from(self.cruise_interval) {
             return Err(PlanError::RateOutOfRange);
         }
-        u16::try_from(interval).map_err(|_| PlanError::RateOutOfRange)
+        // At most c_s, so it fits.
+        Ok(low_bits(interval))
     }
 
     /// The speed limit for `rate_steps_per_s` on this planner's ramp, for

@@ -124,7 +124,7 @@ impl Curve {
     /// # Rounding
     ///
     /// Down throughout; `x` is monotone in `u` up to the rounding of the last product.
-    #[inline(never)]
+    #[inline(always)]
     fn at(&self, time: u16) -> (u16, u32) {
         let (rise, area_q32) = match self.shape {
             Shape::Linear => (time, mul16(time, time)),
@@ -198,17 +198,21 @@ impl Curve {
     }
 }
 
-/// The validated parameters: the ends of the table and, unless it is flat, the curve.
-#[derive(Debug, Clone, Copy)]
-struct Setup {
-    start_interval: u16,
-    cruise_interval: u16,
-    /// The curve and `x_0` in Q8 steps (at most `2^30`).
-    curve: Option<(Curve, u32)>,
-}
-
-/// Validates `params` and prepares the curve (`None`: no room to ramp).
-fn setup(params: &Params) -> Result<Setup, PlanError> {
+/// Validates `params` and fills `segments` with the table.
+///
+/// # Errors
+///
+/// See [`Planner::try_new`](crate::Planner::try_new).
+pub(crate) fn build<const N: usize>(
+    params: &Params,
+    segments: &mut [Segment; N],
+) -> Result<Ends, PlanError> {
+    if N < 2 {
+        return Err(PlanError::TooFewSupportPoints);
+    }
+    if N > usize::from(u8::MAX) {
+        return Err(PlanError::TooManySupportPoints);
+    }
     let timer_hz = params.timer_hz;
     if timer_hz == 0 {
         return Err(PlanError::ZeroTimerFrequency);
@@ -239,13 +243,15 @@ fn setup(params: &Params) -> Result<Setup, PlanError> {
             PlanError::ZeroAcceleration
         });
     }
-    // Rates are non-zero, so the divisions are defined; c_0 <= c_s.
+    // Rates are non-zero and at most the timer frequency: c_0 <= c_s.
     let start_interval =
         u16::try_from(div_ceil(timer_hz, start_rate)).map_err(|_| PlanError::IntervalTooLong)?;
     let cruise_interval = u16::try_from(div_ceil(timer_hz, target_rate)).unwrap_or(u16::MAX);
-    let mut setup = Setup { start_interval, cruise_interval: start_interval, curve: None };
+    // Until the curve is known to be longer than a step: flat, c_0 = c_s.
+    let mut ends = Ends { start_interval, cruise_interval: start_interval, last_point: 0 };
+    segments[0] = Segment::default();
     if start_interval == cruise_interval {
-        return Ok(setup);
+        return Ok(ends);
     }
     // Twice the mean rate n̄ (< 2^22), J·256 = T·n̄·256 as (x, y, divisor) of x·y/divisor, and
     // the acceleration at the start. Rates are at most 2^20, so no operand overflows.
@@ -267,108 +273,96 @@ fn setup(params: &Params) -> Result<Setup, PlanError> {
     if length_q8 >= 1 << 24 {
         return Err(PlanError::RampTooLong);
     }
-    if length_q8 < 1 << 8 {
-        return Ok(setup);
+    let ramp_steps = high_half(length_q8 << 8);
+    if ramp_steps == 0 {
+        return Ok(ends);
     }
-    // α = 2n_s / 2n̄ < 1 because n_0 > n_s; x_0 = n_s²·128/a_0 in Q8.
+    ends.cruise_interval = cruise_interval;
+    // α = 2n_s / 2n̄ < 1 because n_0 > n_s; x_0 = n_s²·128/a_0 in Q8 (at most 2^30).
     let start_share_q16 =
         u16::try_from(mul_div_floor(start_rate, 1 << 17, double_mean)).unwrap_or(u16::MAX);
     let offset_q8 = mul_div_floor(start_rate, start_rate << 7, start_acceleration).min(1 << 30);
-    setup.cruise_interval = cruise_interval;
-    setup.curve = Some((Curve { shape, start_rate, span, start_share_q16, length_q8 }, offset_q8));
-    Ok(setup)
+    let curve = Curve { shape, start_rate, span, start_share_q16, length_q8 };
+
+    // Step 1, then the geometric grid in x + x_0 from 1.5 to J (Q8; x_0 + J < 2^31).
+    let low = log2_mitchell_q16(offset_q8.wrapping_add(3 << 7));
+    let high = log2_mitchell_q16(offset_q8.wrapping_add(length_q8));
+    let interior = u32::try_from(N.wrapping_sub(2)).unwrap_or(1).max(1);
+    // high >= low: the logarithm is monotone.
+    let spacing = high.wrapping_sub(low).checked_div(interior).unwrap_or(0);
+    let mut position = low;
+    let mut step: u16 = 1;
+    let mut last_step: u16 = 0;
+    let mut last_interval = start_interval;
+    let mut count: usize = 0;
+    // Interior candidates left; then the last point (J, c_0).
+    let mut left = N.wrapping_sub(2);
+    loop {
+        let done = left == 0 || step >= ramp_steps;
+        if done {
+            step = ramp_steps;
+        }
+        // J is above every interior step, so the last point is always written.
+        if step > last_step {
+            let interval = if done {
+                cruise_interval
+            } else {
+                // The rate at x = k + ½ is at least n_s >= 1.
+                let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
+                u16::try_from(div_ceil(timer_hz, rate))
+                    .unwrap_or(u16::MAX)
+                    .clamp(cruise_interval, last_interval)
+            };
+            // Close the segment from the previous point, then open one at `step`. The steps
+            // increase strictly and the intervals do not: length >= 1, drop >= 0.
+            let length = step.wrapping_sub(last_step);
+            let drop = last_interval.wrapping_sub(interval);
+            if let Some(segment) = segments.get_mut(count) {
+                segment.quotient = drop.checked_div(length).unwrap_or(0);
+                segment.remainder = drop.checked_rem(length).unwrap_or(0);
+            }
+            count = count.wrapping_add(1);
+            if let Some(segment) = segments.get_mut(count) {
+                *segment = Segment { start: step, quotient: 0, remainder: 0 };
+            }
+            last_step = step;
+            last_interval = interval;
+        }
+        if done {
+            break;
+        }
+        left = left.wrapping_sub(1);
+        position = position.wrapping_add(spacing);
+        step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
+    }
+    // At most N − 1 points follow the first, and N <= 255.
+    ends.last_point = u8::try_from(count).unwrap_or(u8::MAX);
+    Ok(ends)
 }
 
-/// Appends support points to the segment table.
-struct Writer<'a, const N: usize> {
-    segments: &'a mut [Segment; N],
-    /// Index of the last point written.
-    count: usize,
-    last_step: u16,
-    last_interval: u16,
-}
-
-impl<const N: usize> Writer<'_, N> {
-    /// Closes the segment from the previous point and opens one at `step`; the steps must
-    /// increase strictly and the intervals must not.
-    fn push(&mut self, step: u16, interval: u16) {
-        // length >= 1 and drop >= 0 by the contract.
-        let length = step.wrapping_sub(self.last_step);
-        let drop = self.last_interval.wrapping_sub(interval);
-        if let Some(segment) = self.segments.get_mut(self.count) {
-            segment.quotient = drop.checked_div(length).unwrap_or(0);
-            segment.remainder = drop.checked_rem(length).unwrap_or(0);
-        }
-        self.count = self.count.wrapping_add(1);
-        if let Some(segment) = self.segments.get_mut(self.count) {
-            *segment = Segment { start: step, quotient: 0, remainder: 0 };
-        }
-        self.last_step = step;
-        self.last_interval = interval;
-    }
-}
-
-/// Validates `params` and fills `segments` with the table.
-///
-/// # Errors
-///
-/// See [`Planner::try_new`](crate::Planner::try_new).
-pub(crate) fn build<const N: usize>(
-    params: &Params,
-    segments: &mut [Segment; N],
-) -> Result<Ends, PlanError> {
-    if N < 2 {
-        return Err(PlanError::TooFewSupportPoints);
-    }
-    if N > usize::from(u8::MAX) {
-        return Err(PlanError::TooManySupportPoints);
-    }
-    let Setup { start_interval, cruise_interval, curve } = setup(params)?;
-    segments[0] = Segment::default();
-    let mut writer = Writer { segments, count: 0, last_step: 0, last_interval: start_interval };
-    if let Some((curve, offset_q8)) = curve {
-        let ramp_steps = high_half(curve.length_q8 << 8);
-        // Steps 1 and the geometric grid in x + x_0 from 1.5 to J (Q8; x_0 <= 2^30, J < 2^24).
-        let low = log2_mitchell_q16(offset_q8.wrapping_add(3 << 7));
-        let high = log2_mitchell_q16(offset_q8.wrapping_add(curve.length_q8));
-        let interior = u32::try_from(N.wrapping_sub(2)).unwrap_or(1).max(1);
-        // high >= low: the logarithm is monotone.
-        let spacing = high.wrapping_sub(low).checked_div(interior).unwrap_or(0);
-        let mut position = low;
-        let mut step: u16 = 1;
-        // Interior candidates left; then the last point (J, c_0).
-        let mut left = N.wrapping_sub(2);
-        loop {
-            let done = left == 0 || step >= ramp_steps;
-            if done {
-                step = ramp_steps;
-            }
-            // J is above every interior step, so the last point is always written.
-            if step > writer.last_step {
-                let interval = if done {
-                    cruise_interval
-                } else {
-                    // The rate at x = k + ½ is at least n_s >= 1.
-                    let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
-                    u16::try_from(div_ceil(params.timer_hz, rate))
-                        .unwrap_or(u16::MAX)
-                        .clamp(cruise_interval, writer.last_interval)
-                };
-                writer.push(step, interval);
-            }
-            if done {
-                break;
-            }
-            left = left.wrapping_sub(1);
-            position = position.wrapping_add(spacing);
-            step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
-        }
-    }
-    Ok(Ends {
-        start_interval,
-        cruise_interval,
-        last_point: u8::try_from(writer.count).map_err(|_| PlanError::TooManySupportPoints)?,
-    })
+/// The curve of `params` (for the tests).
+#[cfg(test)]
+fn curve_of(params: &Params) -> Curve {
+    let mut segments = [Segment::default(); 2];
+    build(params, &mut segments).unwrap();
+    let (shape, steepness) = match params.profile {
+        Profile::Linear { accel_steps_per_s2 } => (Shape::Linear, accel_steps_per_s2),
+        Profile::SCurve { accel_steps_per_s2 } => (Shape::SCurve, accel_steps_per_s2),
+        Profile::Exponential { tau_ms } => (Shape::Exponential, u32::from(tau_ms)),
+    };
+    let start_rate = params.start_stop_rate_steps_per_s;
+    let span = params.target_rate_steps_per_s - start_rate;
+    let double_mean = match shape {
+        Shape::Exponential => (start_rate + mul_q16(span, EXP_AREA_Q16)) << 1,
+        _ => start_rate + params.target_rate_steps_per_s,
+    };
+    let length_q8 = match shape {
+        Shape::Linear => mul_div_floor(span, double_mean << 7, steepness),
+        Shape::SCurve => mul_div_floor(3 * span, double_mean << 6, steepness),
+        Shape::Exponential => mul_div_floor(double_mean << 4, steepness, 25),
+    };
+    let start_share_q16 = u16::try_from(mul_div_floor(start_rate, 1 << 17, double_mean)).unwrap();
+    Curve { shape, start_rate, span, start_share_q16, length_q8 }
 }
 
 #[cfg(test)]
@@ -436,7 +430,7 @@ mod tests {
             Profile::SCurve { accel_steps_per_s2: 4000 },
             Profile::Exponential { tau_ms: 100 },
         ] {
-            let (curve, _) = setup(&params(profile)).unwrap().curve.unwrap();
+            let curve = curve_of(&params(profile));
             type Shape = fn(f64) -> f64;
             let (duration, rise, area): (f64, Shape, Shape) = match profile {
                 Profile::Linear { .. } => (0.45, |u| u, |u| u * u / 2.0),
