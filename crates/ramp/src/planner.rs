@@ -360,9 +360,10 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// plan.
     #[inline(never)]
     fn remaining(&self) -> i32 {
-        // Every count is below 2^31 for targets within i32::MAX, so wrapping is exact.
+        // Every count is below 2^31 for targets within i32::MAX (so the cruise count's bits read
+        // as i32 are its value), and wrapping is exact.
         let later = i32::from(self.accelerate_steps)
-            .wrapping_add(i32::try_from(self.cruise_steps).unwrap_or(i32::MAX))
+            .wrapping_add(i32::from_ne_bytes(self.cruise_steps.to_ne_bytes()))
             .wrapping_add(i32::from(self.decelerate_steps));
         let current = i32::from(self.phase_left);
         if self.reverse {
@@ -402,16 +403,17 @@ impl<const POINTS: usize> Planner<POINTS> {
         }
         // Accelerate a = min(cap − base, ⌊m/2⌋), cruise m − 2a, decelerate base + a; m >= 0.
         let room = self.level_cap.saturating_sub(base);
-        let half = u32::try_from(margin >> 1).unwrap_or(0);
-        let accelerate = u16::try_from(half.min(u32::from(room))).unwrap_or(0);
+        // m >= 0 here, so its bits read as u32 are its value.
+        let margin = u32::from_ne_bytes(margin.to_ne_bytes());
+        let accelerate = low_bits((margin >> 1).min(u32::from(room)));
         self.accelerate_steps = accelerate;
-        self.cruise_steps =
-            u32::try_from(margin).unwrap_or(0).wrapping_sub(u32::from(accelerate).wrapping_mul(2));
+        self.cruise_steps = margin.wrapping_sub(u32::from(accelerate) << 1);
         self.decelerate_steps = base.wrapping_add(accelerate);
         if !braking {
-            // With m = 0 (and so j = 0) every part is empty: the planner rests.
+            // With m = 0 (and so j = 0) every part is empty: the planner rests. The per-step
+            // routine that starts the next part does it (its step is not used).
             self.phase_left = 0;
-            self.advance();
+            let _ = self.advance_after(Step { interval_ticks: 0, direction: Direction::Forward });
         }
     }
 
