@@ -4,7 +4,8 @@
 //! None of this runs per step. Nothing here uses `u64`: on AVR a 64-bit multiplication or
 //! division is a library call of several hundred bytes and thousands of cycles, while these
 //! need only libgcc's 32-bit multiplication and division (which the firmware links anyway)
-//! and 32-bit shifts, additions and comparisons.
+//! and 32-bit shifts, additions and comparisons. Everything is `const fn`, so a table for
+//! constant parameters can also be computed by the compiler.
 
 /// One in Q16 (16 fractional bits).
 pub(crate) const ONE_Q16: u32 = 1 << 16;
@@ -15,9 +16,9 @@ pub(crate) const ONE_Q16: u32 = 1 << 16;
 ///
 /// None: the product of two 16-bit values fits 32 bits.
 #[inline(never)]
-pub(crate) fn mul16(a: u16, b: u16) -> u32 {
+pub(crate) const fn mul16(a: u16, b: u16) -> u32 {
     // (2^16 − 1)² < 2^32.
-    u32::from(a).wrapping_mul(u32::from(b))
+    (a as u32).wrapping_mul(b as u32)
 }
 
 /// `floor(a·b / 2^16)`: the product of two Q16 fractions.
@@ -25,7 +26,7 @@ pub(crate) fn mul16(a: u16, b: u16) -> u32 {
 /// # Rounding
 ///
 /// Down.
-pub(crate) fn mul_fraction(a: u16, b: u16) -> u16 {
+pub(crate) const fn mul_fraction(a: u16, b: u16) -> u16 {
     high_half(mul16(a, b))
 }
 
@@ -40,8 +41,8 @@ pub(crate) fn mul_fraction(a: u16, b: u16) -> u16 {
 /// None: `x_hi·y <= (2^16 − 1)²` and the second term is below `2^16`, so the sum is below
 /// `2^32`.
 #[inline(never)]
-pub(crate) fn mul_q16(x: u32, y: u16) -> u32 {
-    mul16(high_half(x), y).wrapping_add(u32::from(mul_fraction(low_half(x), y)))
+pub(crate) const fn mul_q16(x: u32, y: u16) -> u32 {
+    mul16(high_half(x), y).wrapping_add(mul_fraction(low_half(x), y) as u32)
 }
 
 /// `x·y / 2^32` for a Q32 fraction `y`, within one of the exact floor (two floored partial
@@ -50,7 +51,7 @@ pub(crate) fn mul_q16(x: u32, y: u16) -> u32 {
 /// # Rounding
 ///
 /// Down, by up to one more unit than the exact floor.
-pub(crate) fn mul_q32(x: u32, y: u32) -> u32 {
+pub(crate) const fn mul_q32(x: u32, y: u32) -> u32 {
     mul_q16(x, high_half(y)).wrapping_add(mul_q16(x, low_half(y)) >> 16)
 }
 
@@ -69,7 +70,7 @@ pub(crate) fn mul_q32(x: u32, y: u32) -> u32 {
 ///
 /// Four 16×16-bit products and 32 rounds of a 64-bit shift, a comparison and a subtraction.
 #[inline(never)]
-pub(crate) fn mul_div_floor(x: u32, y: u32, divisor: u32) -> u32 {
+pub(crate) const fn mul_div_floor(x: u32, y: u32, divisor: u32) -> u32 {
     let (mut high, mut low) = mul_wide(x, y);
     if high >= divisor {
         return u32::MAX;
@@ -98,17 +99,17 @@ pub(crate) fn mul_div_floor(x: u32, y: u32, divisor: u32) -> u32 {
 /// # Overflow
 ///
 /// None: the halves hold the exact 64-bit product.
-fn mul_wide(x: u32, y: u32) -> (u32, u32) {
+const fn mul_wide(x: u32, y: u32) -> (u32, u32) {
     let (x_low, x_high) = (low_half(x), high_half(x));
     let (y_low, y_high) = (low_half(y), high_half(y));
-    // x·y = hh·2^32 + (hl + lh)·2^16 + ll, the middle terms added in two 32-bit steps.
-    let mut high = mul16(x_high, y_high);
-    let mut low = mul16(x_low, y_low);
-    for middle in [mul16(x_high, y_low), mul16(x_low, y_high)] {
-        let (sum, carry) = low.overflowing_add(middle << 16);
-        low = sum;
-        high = high.wrapping_add(u32::from(high_half(middle))).wrapping_add(u32::from(carry));
-    }
+    // x·y = hh·2^32 + (hl + lh)·2^16 + ll, the middle terms added at bit 16 with their carries.
+    let (low, carry_low) = mul16(x_low, y_low).overflowing_add(mul16(x_high, y_low) << 16);
+    let (low, carry_middle) = low.overflowing_add(mul16(x_low, y_high) << 16);
+    let high = mul16(x_high, y_high)
+        .wrapping_add(high_half(mul16(x_high, y_low)) as u32)
+        .wrapping_add(high_half(mul16(x_low, y_high)) as u32)
+        .wrapping_add(carry_low as u32)
+        .wrapping_add(carry_middle as u32);
     (high, low)
 }
 
@@ -119,24 +120,29 @@ fn mul_wide(x: u32, y: u32) -> (u32, u32) {
 ///
 /// Up.
 #[inline(never)]
-pub(crate) fn div_ceil(numerator: u32, denominator: u32) -> u32 {
+pub(crate) const fn div_ceil(numerator: u32, denominator: u32) -> u32 {
     // numerator >= 1 (the callers' timer frequency), so the quotient is below u32::MAX.
-    numerator
-        .wrapping_sub(1)
-        .checked_div(denominator)
-        .map_or(0, |quotient| quotient.wrapping_add(1))
+    match numerator.wrapping_sub(1).checked_div(denominator) {
+        Some(quotient) => quotient.wrapping_add(1),
+        None => 0,
+    }
 }
 
 /// The high 16 bits of `value`.
-pub(crate) fn high_half(value: u32) -> u16 {
+pub(crate) const fn high_half(value: u32) -> u16 {
     let [_, _, low, high] = value.to_le_bytes();
     u16::from_le_bytes([low, high])
 }
 
 /// The low 16 bits of `value`.
-pub(crate) fn low_half(value: u32) -> u16 {
+pub(crate) const fn low_half(value: u32) -> u16 {
     let [low, high, _, _] = value.to_le_bytes();
     u16::from_le_bytes([low, high])
+}
+
+/// The smaller of two values (`Ord::min` is not `const`).
+pub(crate) const fn min(a: u32, b: u32) -> u32 {
+    if a < b { a } else { b }
 }
 
 /// Mitchell's approximation of `log2(value)` in Q16: the position of the leading bit plus the
@@ -149,7 +155,7 @@ pub(crate) fn low_half(value: u32) -> u16 {
 ///
 /// Down (bits more than 16 below the leading one are dropped). Zero gives 0.
 #[inline(never)]
-pub(crate) fn log2_mitchell_q16(value: u32) -> u32 {
+pub(crate) const fn log2_mitchell_q16(value: u32) -> u32 {
     let mut mantissa = value;
     let mut exponent: u32 = 31 << 16;
     if mantissa == 0 {
@@ -160,7 +166,7 @@ pub(crate) fn log2_mitchell_q16(value: u32) -> u32 {
         exponent = exponent.wrapping_sub(ONE_Q16);
     }
     // The 16 bits below the leading one.
-    exponent | u32::from(high_half(mantissa << 1))
+    exponent | high_half(mantissa << 1) as u32
 }
 
 /// `2^power` in Mitchell's approximation (`power` in Q16, below 32): `2^i·(1 + f)` for the
@@ -170,9 +176,9 @@ pub(crate) fn log2_mitchell_q16(value: u32) -> u32 {
 ///
 /// Down.
 #[inline(never)]
-pub(crate) fn exp2_mitchell(power_q16: u32) -> u32 {
+pub(crate) const fn exp2_mitchell(power_q16: u32) -> u32 {
     // 2^16 + f, shifted to 2^i·(1 + f).
-    let mut value = ONE_Q16 | u32::from(low_half(power_q16));
+    let mut value = ONE_Q16 | low_half(power_q16) as u32;
     let mut exponent = high_half(power_q16);
     if exponent >= 16 {
         while exponent != 16 {

@@ -209,11 +209,19 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// Some tens of evaluations of the profile with `u64` arithmetic (see the crate docs for
     /// measured numbers). Not for an interrupt handler.
-    pub fn try_new(params: Params) -> Result<Self, PlanError> {
-        let mut segments = [Segment::default(); POINTS];
-        let ends = build(&params, &mut segments)?;
-        let start_interval = ends.start_interval;
-        let mut planner = Self {
+    pub const fn try_new(params: Params) -> Result<Self, PlanError> {
+        let mut segments = [Segment { start: 0, quotient: 0, remainder: 0 }; POINTS];
+        let ends = match build(&params, &mut segments) {
+            Ok(ends) => ends,
+            Err(error) => return Err(error),
+        };
+        // build() writes the points 0 ..= last_point < POINTS; segment 0 is cached for the walk
+        // (a flat table caches an empty one), with the accumulator at 0.
+        let last_index = ends.last_point as usize;
+        let first = segments[0];
+        let last = if last_index < POINTS { segments[last_index].start } else { 0 };
+        let first_end = if last_index > 0 && POINTS > 1 { segments[1].start } else { first.start };
+        Ok(Self {
             phase: Phase::Rest,
             segment: 0,
             direction: Direction::Forward,
@@ -221,15 +229,15 @@ impl<const POINTS: usize> Planner<POINTS> {
             phase_left: 0,
             level: 0,
             error: 0,
-            interval: start_interval,
+            interval: ends.start_interval,
             last_interval: 0,
-            quotient: 0,
-            remainder: 0,
-            headroom: 0,
+            quotient: first.quotient,
+            remainder: first.remainder,
+            headroom: first_end.wrapping_sub(first.remainder),
             segment_start: 0,
-            segment_end: 0,
-            level_cap: segments.get(usize::from(ends.last_point)).map_or(0, |point| point.start),
-            start_interval,
+            segment_end: first_end,
+            level_cap: last,
+            start_interval: ends.start_interval,
             cruise_interval: ends.cruise_interval,
             accelerate_steps: 0,
             decelerate_steps: 0,
@@ -238,9 +246,7 @@ impl<const POINTS: usize> Planner<POINTS> {
             target: 0,
             timer_hz: params.timer_hz,
             segments,
-        };
-        planner.load_segment(0);
-        Ok(planner)
+        })
     }
 
     fn segment_at(&self, index: usize) -> Segment {
@@ -856,6 +862,21 @@ mod tests {
     fn planner_should_fit_the_ram_budget() {
         assert!(core::mem::size_of::<Planner>() <= 120);
         assert_eq!(core::mem::size_of::<Segment>(), 6);
+    }
+
+    #[test]
+    fn try_new_should_run_at_compile_time_like_at_run_time() {
+        const PARAMS: Params = Params {
+            profile: Profile::Exponential { tau_ms: 150 },
+            start_stop_rate_steps_per_s: 200,
+            target_rate_steps_per_s: 3000,
+            timer_hz: 250_000,
+        };
+        const BUILT: Planner = match Planner::try_new(PARAMS) {
+            Ok(planner) => planner,
+            Err(_) => panic!("the parameters are valid"),
+        };
+        assert_eq!(BUILT, Planner::try_new(core::hint::black_box(PARAMS)).unwrap());
     }
 
     #[test]

@@ -41,8 +41,8 @@
 //! of the curve per support point, each a few 16×16-bit products (more for the exponential).
 
 use crate::fixed::{
-    ONE_Q16, div_ceil, exp2_mitchell, high_half, log2_mitchell_q16, mul_div_floor, mul_fraction,
-    mul_q16, mul_q32, mul16,
+    ONE_Q16, div_ceil, exp2_mitchell, high_half, log2_mitchell_q16, low_half, min, mul_div_floor,
+    mul_fraction, mul_q16, mul_q32, mul16,
 };
 use crate::{MAX_RATE_STEPS_PER_S, Params, PlanError, Profile};
 
@@ -109,7 +109,7 @@ struct Curve {
 ///
 /// Each product down; the truncated rest is below `w⁶/8! < 2^-15`. Every partial sum is
 /// positive for `w < 1`, so the subtractions do not wrap.
-fn exp_series_q16(w: u16) -> u16 {
+const fn exp_series_q16(w: u16) -> u16 {
     let [c2, c3, c4, c5, c6, c7] = FACTORIALS_Q16;
     let mut sum = c6.wrapping_sub(mul_fraction(w, c7));
     sum = c5.wrapping_sub(mul_fraction(w, sum));
@@ -125,45 +125,46 @@ impl Curve {
     ///
     /// Down throughout; `x` is monotone in `u` up to the rounding of the last product.
     #[inline(always)]
-    fn at(&self, time: u16) -> (u16, u32) {
+    const fn at(&self, time: u16) -> (u16, u32) {
         let (rise, area_q32) = match self.shape {
             Shape::Linear => (time, mul16(time, time)),
             Shape::SCurve => {
                 // s = 3u² − 2u³ <= 1; Â = 2u³ − u⁴ = u³ + (u³ − u⁴) < 1 for u < 1.
                 let square_q32 = mul16(time, time);
                 let cube_q32 = mul_q16(square_q32, time);
-                let rise = u32::from(high_half(square_q32))
-                    .wrapping_mul(3)
-                    .wrapping_sub(u32::from(high_half(cube_q32)) << 1);
+                let square = high_half(square_q32) as u32;
+                let rise = (square << 1)
+                    .wrapping_add(square)
+                    .wrapping_sub((high_half(cube_q32) as u32) << 1);
                 let area = cube_q32.wrapping_add(cube_q32.wrapping_sub(mul_q16(cube_q32, time)));
-                (u16::try_from(rise).unwrap_or(u16::MAX), area)
+                (low_half(rise), area)
             }
             Shape::Exponential => {
                 // v = 5u = whole + w with w < 1: e^{−w} = 1 − w + w²·series(w).
-                let [low, high, whole, _] = (u32::from(time).wrapping_mul(5)).to_le_bytes();
+                let v = (time as u32).wrapping_mul(5);
+                let [low, high, whole, _] = v.to_le_bytes();
                 let w = u16::from_le_bytes([low, high]);
                 let bend_q32 = mul_q16(mul16(w, w), exp_series_q16(w));
                 if whole == 0 {
                     // s = 1 − e^{−w} = w − w²·series; 5A = v − s = w²·series.
-                    let rise = high_half((u32::from(w) << 16).wrapping_sub(bend_q32));
+                    let rise = high_half(((w as u32) << 16).wrapping_sub(bend_q32));
                     (rise, mul_q16(bend_q32, EXP_AREA_SCALE_Q16))
                 } else {
                     // e^{−v} = e^{−w}·e^{−1}^whole, at least e^{−5} > 0 in Q16.
-                    let mut decay = ONE_Q16
-                        .wrapping_sub(u32::from(w))
-                        .wrapping_add(u32::from(high_half(bend_q32)));
-                    for _ in 0..whole {
+                    let mut decay =
+                        ONE_Q16.wrapping_sub(w as u32).wrapping_add(high_half(bend_q32) as u32);
+                    let mut left = whole;
+                    while left != 0 {
                         decay = mul_q16(decay, EXP_MINUS_ONE_Q16);
+                        left = left.wrapping_sub(1);
                     }
                     let rise = ONE_Q16.wrapping_sub(decay);
                     // A = (v − s)/5 <= A_total = 52 517 in Q16, and Â = A·(1 + excess) in Q32:
                     // A·2^16 + A·16 246 < 2^32.
-                    let v = u32::from(time).wrapping_mul(5);
-                    let area = u16::try_from(mul_q16(v.wrapping_sub(rise), ONE_FIFTH_Q16))
-                        .unwrap_or(u16::MAX);
+                    let area = low_half(mul_q16(v.wrapping_sub(rise), ONE_FIFTH_Q16));
                     let area_q32 =
-                        (u32::from(area) << 16).wrapping_add(mul16(area, EXP_AREA_EXCESS_Q16));
-                    (u16::try_from(rise).unwrap_or(u16::MAX), area_q32)
+                        ((area as u32) << 16).wrapping_add(mul16(area, EXP_AREA_EXCESS_Q16));
+                    (low_half(rise), area_q32)
                 }
             }
         };
@@ -180,7 +181,7 @@ impl Curve {
     /// The rate at the largest `u` (Q16) with `x(u) < distance`; the rate fraction and the
     /// product with `Δ` round down.
     #[inline(never)]
-    fn rate_at(&self, distance_q8: u32) -> u32 {
+    const fn rate_at(&self, distance_q8: u32) -> u32 {
         let mut time: u16 = 0;
         let mut rise: u16 = 0;
         let mut bit: u16 = 1 << 15;
@@ -203,14 +204,14 @@ impl Curve {
 /// # Errors
 ///
 /// See [`Planner::try_new`](crate::Planner::try_new).
-pub(crate) fn build<const N: usize>(
+pub(crate) const fn build<const N: usize>(
     params: &Params,
     segments: &mut [Segment; N],
 ) -> Result<Ends, PlanError> {
     if N < 2 {
         return Err(PlanError::TooFewSupportPoints);
     }
-    if N > usize::from(u8::MAX) {
+    if N > u8::MAX as usize {
         return Err(PlanError::TooManySupportPoints);
     }
     let timer_hz = params.timer_hz;
@@ -234,22 +235,24 @@ pub(crate) fn build<const N: usize>(
     let (shape, steepness) = match params.profile {
         Profile::Linear { accel_steps_per_s2 } => (Shape::Linear, accel_steps_per_s2),
         Profile::SCurve { accel_steps_per_s2 } => (Shape::SCurve, accel_steps_per_s2),
-        Profile::Exponential { tau_ms } => (Shape::Exponential, u32::from(tau_ms)),
+        Profile::Exponential { tau_ms } => (Shape::Exponential, tau_ms as u32),
     };
     if steepness == 0 {
-        return Err(if shape == Shape::Exponential {
-            PlanError::ZeroTimeConstant
-        } else {
-            PlanError::ZeroAcceleration
+        return Err(match shape {
+            Shape::Exponential => PlanError::ZeroTimeConstant,
+            Shape::Linear | Shape::SCurve => PlanError::ZeroAcceleration,
         });
     }
     // Rates are non-zero and at most the timer frequency: c_0 <= c_s.
-    let start_interval =
-        u16::try_from(div_ceil(timer_hz, start_rate)).map_err(|_| PlanError::IntervalTooLong)?;
-    let cruise_interval = u16::try_from(div_ceil(timer_hz, target_rate)).unwrap_or(u16::MAX);
+    let start_interval = div_ceil(timer_hz, start_rate);
+    if start_interval > u16::MAX as u32 {
+        return Err(PlanError::IntervalTooLong);
+    }
+    let start_interval = low_half(start_interval);
+    let cruise_interval = low_half(div_ceil(timer_hz, target_rate));
     // Until the curve is known to be longer than a step: flat, c_0 = c_s.
     let mut ends = Ends { start_interval, cruise_interval: start_interval, last_point: 0 };
-    segments[0] = Segment::default();
+    segments[0] = Segment { start: 0, quotient: 0, remainder: 0 };
     if start_interval == cruise_interval {
         return Ok(ends);
     }
@@ -262,10 +265,12 @@ pub(crate) fn build<const N: usize>(
             (double_mean, ((span << 1).wrapping_add(span), double_mean << 6, steepness), steepness)
         }
         Shape::Exponential => {
-            // T·n̄·256 = τ_ms/200 · n̄ · 256 = τ_ms · 2n̄ · 16/25; a_0 = Δ/τ.
+            // T·n̄·256 = τ_ms/200 · n̄ · 256 = τ_ms · 2n̄ · 16/25; a_0 = Δ/τ, at least 1.
             let double_mean = start_rate.wrapping_add(mul_q16(span, EXP_AREA_Q16)) << 1;
-            let start_acceleration =
-                span.wrapping_mul(1000).checked_div(steepness).unwrap_or(1).max(1);
+            let start_acceleration = match span.wrapping_mul(1000).checked_div(steepness) {
+                Some(0) | None => 1,
+                Some(acceleration) => acceleration,
+            };
             (double_mean, (double_mean << 4, steepness, 25), start_acceleration)
         }
     };
@@ -279,25 +284,28 @@ pub(crate) fn build<const N: usize>(
     }
     ends.cruise_interval = cruise_interval;
     // α = 2n_s / 2n̄ < 1 because n_0 > n_s; x_0 = n_s²·128/a_0 in Q8 (at most 2^30).
-    let start_share_q16 =
-        u16::try_from(mul_div_floor(start_rate, 1 << 17, double_mean)).unwrap_or(u16::MAX);
-    let offset_q8 = mul_div_floor(start_rate, start_rate << 7, start_acceleration).min(1 << 30);
+    let start_share_q16 = low_half(mul_div_floor(start_rate, 1 << 17, double_mean));
+    let offset_q8 = min(mul_div_floor(start_rate, start_rate << 7, start_acceleration), 1 << 30);
     let curve = Curve { shape, start_rate, span, start_share_q16, length_q8 };
 
     // Step 1, then the geometric grid in x + x_0 from 1.5 to J (Q8; x_0 + J < 2^31).
     let low = log2_mitchell_q16(offset_q8.wrapping_add(3 << 7));
     let high = log2_mitchell_q16(offset_q8.wrapping_add(length_q8));
-    let interior = u32::try_from(N.wrapping_sub(2)).unwrap_or(1).max(1);
-    // high >= low: the logarithm is monotone.
-    let spacing = high.wrapping_sub(low).checked_div(interior).unwrap_or(0);
+    // N − 2 >= 0 interior candidates (2 <= N <= 255: the low byte is N), spaced over
+    // high − low >= 0 (the logarithm is monotone).
+    let interior = N.to_le_bytes()[0].wrapping_sub(2) as u32;
+    let spacing = match high.wrapping_sub(low).checked_div(interior) {
+        Some(spacing) => spacing,
+        None => 0,
+    };
     let mut position = low;
     let mut step: u16 = 1;
     let mut last_step: u16 = 0;
     let mut last_interval = start_interval;
-    let mut count: usize = 0;
-    // Interior candidates left; then the last point (J, c_0).
-    let mut left = N.wrapping_sub(2);
+    let mut count: u8 = 0;
+    let mut left = interior;
     loop {
+        // After the interior candidates, the last point (J, c_0).
         let done = left == 0 || step >= ramp_steps;
         if done {
             step = ramp_steps;
@@ -307,23 +315,36 @@ pub(crate) fn build<const N: usize>(
             let interval = if done {
                 cruise_interval
             } else {
-                // The rate at x = k + ½ is at least n_s >= 1.
-                let rate = curve.rate_at((u32::from(step) << 8) | 1 << 7);
-                u16::try_from(div_ceil(timer_hz, rate))
-                    .unwrap_or(u16::MAX)
-                    .clamp(cruise_interval, last_interval)
+                // The rate at x = k + ½ is at least n_s >= 1, so the interval is at most c_s;
+                // it is kept within c_0 ..= the previous interval (monotone).
+                let rate = curve.rate_at(((step as u32) << 8) | 1 << 7);
+                let interval = low_half(div_ceil(timer_hz, rate));
+                if interval < cruise_interval {
+                    cruise_interval
+                } else if interval > last_interval {
+                    last_interval
+                } else {
+                    interval
+                }
             };
             // Close the segment from the previous point, then open one at `step`. The steps
-            // increase strictly and the intervals do not: length >= 1, drop >= 0.
+            // increase strictly and the intervals do not: length >= 1, drop >= 0; at most
+            // N − 1 points follow the first, so both indices are below N.
             let length = step.wrapping_sub(last_step);
             let drop = last_interval.wrapping_sub(interval);
-            if let Some(segment) = segments.get_mut(count) {
-                segment.quotient = drop.checked_div(length).unwrap_or(0);
-                segment.remainder = drop.checked_rem(length).unwrap_or(0);
+            if (count as usize) < N {
+                segments[count as usize].quotient = match drop.checked_div(length) {
+                    Some(quotient) => quotient,
+                    None => 0,
+                };
+                segments[count as usize].remainder = match drop.checked_rem(length) {
+                    Some(remainder) => remainder,
+                    None => 0,
+                };
             }
             count = count.wrapping_add(1);
-            if let Some(segment) = segments.get_mut(count) {
-                *segment = Segment { start: step, quotient: 0, remainder: 0 };
+            if (count as usize) < N {
+                segments[count as usize] = Segment { start: step, quotient: 0, remainder: 0 };
             }
             last_step = step;
             last_interval = interval;
@@ -335,8 +356,7 @@ pub(crate) fn build<const N: usize>(
         position = position.wrapping_add(spacing);
         step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
     }
-    // At most N − 1 points follow the first, and N <= 255.
-    ends.last_point = u8::try_from(count).unwrap_or(u8::MAX);
+    ends.last_point = count;
     Ok(ends)
 }
 
@@ -351,14 +371,14 @@ fn curve_of(params: &Params) -> Curve {
         Profile::Exponential { tau_ms } => (Shape::Exponential, u32::from(tau_ms)),
     };
     let start_rate = params.start_stop_rate_steps_per_s;
-    let span = params.target_rate_steps_per_s - start_rate;
+    let span = params.target_rate_steps_per_s.wrapping_sub(start_rate);
     let double_mean = match shape {
-        Shape::Exponential => (start_rate + mul_q16(span, EXP_AREA_Q16)) << 1,
-        _ => start_rate + params.target_rate_steps_per_s,
+        Shape::Exponential => start_rate.wrapping_add(mul_q16(span, EXP_AREA_Q16)) << 1,
+        _ => start_rate.wrapping_add(params.target_rate_steps_per_s),
     };
     let length_q8 = match shape {
         Shape::Linear => mul_div_floor(span, double_mean << 7, steepness),
-        Shape::SCurve => mul_div_floor(3 * span, double_mean << 6, steepness),
+        Shape::SCurve => mul_div_floor(span.wrapping_mul(3), double_mean << 6, steepness),
         Shape::Exponential => mul_div_floor(double_mean << 4, steepness, 25),
     };
     let start_share_q16 = u16::try_from(mul_div_floor(start_rate, 1 << 17, double_mean)).unwrap();
