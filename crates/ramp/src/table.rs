@@ -137,7 +137,8 @@ impl Curve {
                     .wrapping_add(square)
                     .wrapping_sub((high_half(cube_q32) as u32) << 1);
                 let area = cube_q32.wrapping_add(cube_q32.wrapping_sub(mul_q16(cube_q32, time)));
-                (low_half(rise), area)
+                // s(u) <= 1 may round to one, which Q16 holds as 2^16 − 1.
+                (low_half(min(rise, 0xFFFF)), area)
             }
             Shape::Exponential => {
                 // v = 5u = whole + w with w < 1: e^{−w} = 1 − w + w²·series(w).
@@ -461,7 +462,9 @@ mod tests {
                     (0.5, |u| 1.0 - (-5.0 * u).exp(), |u| u - (1.0 - (-5.0 * u).exp()) / 5.0)
                 }
             };
-            for time in (0..u16::MAX).step_by(997).chain([1, 3, 100, 13_107, 13_108]) {
+            for time in
+                (0..u16::MAX).step_by(997).chain([1, 3, 100, 13_107, 13_108, 65_534, 65_535])
+            {
                 let u = f64::from(time) / 65_536.0;
                 let (got_rise, got_distance) = curve.at(time);
                 let distance = duration * (200.0 * u + 1800.0 * area(u));
