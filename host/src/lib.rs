@@ -25,5 +25,6 @@ pub mod plot;
 pub mod report;
 pub mod room;
 pub mod sensor;
+pub mod sim;
 pub mod trainer;
 pub mod training;

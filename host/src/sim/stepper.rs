@@ -1,0 +1,287 @@
+//! The head's stepper behind its translator (an L297, A4988 or DRV8825): the driver follows
+//! STEP/DIR/ENABLE/HALF, the rotor follows the driver's field while it can.
+//!
+//! # The model
+//!
+//! Positions are half-steps. The translator's field advances one half-step per STEP edge in
+//! half-step mode and two in full-step mode, clockwise while DIR is high; it counts while the
+//! driver is disabled too (the outputs are off, the translator is not). The rotor:
+//!
+//! - **below the pull-in rate** ([`StepperLimits::pull_in_sps`]) it lands on every step: a
+//!   motor starts, stops and reverses at such rates without a ramp;
+//! - **above it** it must accelerate: its speed changes by at most
+//!   [`StepperLimits::max_accel_sps2`] (the torque over the load's inertia) and never exceeds
+//!   [`StepperLimits::pull_out_sps`]; in each step interval it aims for the speed that brings
+//!   it onto the field;
+//! - when it lags the field by more than [`StepperLimits::slip_full_steps`] (two full steps:
+//!   half an electrical period, where the torque turns round) it has **lost synchronism**: it
+//!   stalls where it is while the field runs on, and locks again once the field slows to the
+//!   pull-in rate or stops, at the nearest position with the field's electrical phase (a whole
+//!   number of electrical periods — four full steps — away from where the module thinks it is);
+//! - with the driver disabled it stays where it is; enabling it pulls it onto the nearest
+//!   position with the field's phase.
+//!
+//! The defaults let [`emr_module::motion::DEFAULT_RAMP`] (200 → 1000 steps/s at 4000 steps/s²,
+//! full steps) run without loss, with a factor of three in acceleration to spare.
+
+use super::clock::seconds_from_cycles;
+
+/// Half-steps in one electrical period of a two-phase motor (four full steps).
+pub const ELECTRICAL_PERIOD_HALF_STEPS: i64 = 8;
+
+/// The motor and load's limits, in full steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepperLimits {
+    /// The highest rate the motor starts, stops or reverses at without a ramp, full steps/s.
+    pub pull_in_sps: f64,
+    /// The highest rate it runs at, full steps/s.
+    pub pull_out_sps: f64,
+    /// The highest acceleration above the pull-in rate, full steps/s².
+    pub max_accel_sps2: f64,
+    /// The lag behind the field at which the rotor slips, full steps.
+    pub slip_full_steps: f64,
+    /// A pause between steps longer than this lets the rotor settle on the field, ms.
+    pub settle_ms: f64,
+}
+
+impl Default for StepperLimits {
+    /// 500 steps/s pull-in, 1600 steps/s pull-out, 12,000 steps/s² — a small 3.6° can-stack
+    /// motor turning a light head through a 1:64 gearbox.
+    fn default() -> Self {
+        Self {
+            pull_in_sps: 500.0,
+            pull_out_sps: 1600.0,
+            max_accel_sps2: 12_000.0,
+            slip_full_steps: 2.0,
+            settle_ms: 20.0,
+        }
+    }
+}
+
+/// A stepper's state, for the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepperState {
+    /// The translator's position, half-steps from power-on (clockwise positive).
+    pub field_half_steps: i64,
+    /// The rotor's position, half-steps from power-on.
+    pub rotor_half_steps: f64,
+    /// Whether the rotor follows the field.
+    pub synchronous: bool,
+    /// ENABLE.
+    pub enabled: bool,
+    /// HALF/FULL (high: half steps).
+    pub half_step: bool,
+    /// The reduced-current input.
+    pub reduced_current: bool,
+    /// STEP edges seen.
+    pub steps: u64,
+    /// Times the rotor lost synchronism.
+    pub slips: u32,
+    /// The last STEP edge, cycles.
+    pub last_step_cycles: Option<u64>,
+}
+
+impl StepperState {
+    /// Half-steps the rotor is behind the field (positive: it turned less clockwise).
+    #[must_use]
+    pub fn lost_half_steps(&self) -> f64 {
+        self.field_half_steps as f64 - self.rotor_half_steps
+    }
+
+    /// Phases energised at the field's position: two on the home state's parity (even
+    /// half-steps, full-step drive), one in between (half-step positions).
+    #[must_use]
+    pub const fn phases_on(&self) -> u8 {
+        if self.field_half_steps % 2 == 0 { 2 } else { 1 }
+    }
+}
+
+/// A stepper and its driver.
+#[derive(Debug, Clone)]
+pub struct Stepper {
+    limits: StepperLimits,
+    state: StepperState,
+    /// Rotor speed, half-steps/s.
+    velocity: f64,
+}
+
+impl Stepper {
+    /// A disabled motor at rest at position 0, in step with its field.
+    #[must_use]
+    pub fn new(limits: StepperLimits) -> Self {
+        Self {
+            limits,
+            state: StepperState {
+                field_half_steps: 0,
+                rotor_half_steps: 0.0,
+                synchronous: true,
+                enabled: false,
+                half_step: false,
+                reduced_current: false,
+                steps: 0,
+                slips: 0,
+                last_step_cycles: None,
+            },
+            velocity: 0.0,
+        }
+    }
+
+    /// The state.
+    #[must_use]
+    pub const fn state(&self) -> StepperState {
+        self.state
+    }
+
+    /// The limits.
+    #[must_use]
+    pub const fn limits(&self) -> StepperLimits {
+        self.limits
+    }
+
+    /// The rotor's position where the module can see it: exact half-steps when synchronous.
+    #[must_use]
+    pub fn rotor_half_steps(&self) -> f64 {
+        self.state.rotor_half_steps
+    }
+
+    /// Sets the driver's static inputs at `now`.
+    pub fn set_driver(&mut self, now: u64, enabled: bool, half_step: bool, reduced_current: bool) {
+        self.settle(now);
+        if enabled && !self.state.enabled {
+            // The field pulls the rotor to the nearest position with its phase.
+            self.lock();
+        }
+        self.state.enabled = enabled;
+        self.state.half_step = half_step;
+        self.state.reduced_current = reduced_current;
+    }
+
+    /// A STEP edge at `now`, clockwise when `clockwise`.
+    pub fn step(&mut self, now: u64, clockwise: bool) {
+        let dt_s = self.state.last_step_cycles.map(|last| seconds_from_cycles(now.saturating_sub(last)));
+        self.settle(now);
+        let stride: i64 = if self.state.half_step { 1 } else { 2 };
+        let direction: i64 = if clockwise { 1 } else { -1 };
+        self.state.field_half_steps += direction * stride;
+        self.state.steps += 1;
+        self.state.last_step_cycles = Some(now);
+        if !self.state.enabled {
+            return;
+        }
+        let pull_in = 2.0 * self.limits.pull_in_sps;
+        // Half-steps per second of this step (0 after a pause or for the first step).
+        let rate = dt_s.filter(|&dt| dt > 0.0).map_or(0.0, |dt| stride as f64 / dt);
+        if !self.state.synchronous {
+            if rate <= pull_in {
+                self.lock();
+            }
+            return;
+        }
+        let field = self.state.field_half_steps as f64;
+        if rate <= pull_in && self.velocity.abs() <= pull_in {
+            self.state.rotor_half_steps = field;
+            self.velocity = direction as f64 * rate;
+            return;
+        }
+        let dt = dt_s.unwrap_or(0.0).max(1e-9);
+        let accel = 2.0 * self.limits.max_accel_sps2;
+        let top = 2.0 * self.limits.pull_out_sps;
+        let wanted = (field - self.state.rotor_half_steps) / dt;
+        let end = wanted
+            .clamp(self.velocity - accel * dt, self.velocity + accel * dt)
+            .clamp(-top, top);
+        self.state.rotor_half_steps += 0.5 * (self.velocity + end) * dt;
+        self.velocity = end;
+        if (field - self.state.rotor_half_steps).abs() > 2.0 * self.limits.slip_full_steps {
+            self.state.synchronous = false;
+            self.state.slips += 1;
+            self.velocity = 0.0;
+        }
+    }
+
+    /// After a pause the rotor has come to rest: on the field if synchronous, locked to it if
+    /// not (and the driver is enabled).
+    fn settle(&mut self, now: u64) {
+        let Some(last) = self.state.last_step_cycles else { return };
+        if seconds_from_cycles(now.saturating_sub(last)) * 1000.0 < self.limits.settle_ms {
+            return;
+        }
+        self.velocity = 0.0;
+        if !self.state.enabled {
+            return;
+        }
+        if self.state.synchronous {
+            self.state.rotor_half_steps = self.state.field_half_steps as f64;
+        } else {
+            self.lock();
+        }
+    }
+
+    /// Locks the rotor to the nearest position with the field's electrical phase.
+    fn lock(&mut self) {
+        let field = self.state.field_half_steps;
+        let period = ELECTRICAL_PERIOD_HALF_STEPS as f64;
+        let periods = ((self.state.rotor_half_steps - field as f64) / period).round();
+        self.state.rotor_half_steps = field as f64 + periods * period;
+        self.state.synchronous = true;
+        self.velocity = 0.0;
+    }
+
+    /// The ground truth at `now`: a rotor that has stood long enough sits on its field.
+    #[must_use]
+    pub fn state_at(&self, now: u64) -> StepperState {
+        let mut settled = self.clone();
+        settled.settle(now);
+        settled.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::clock::CYCLES_PER_US;
+
+    fn run(stepper: &mut Stepper, start: u64, intervals_us: &[f64]) -> u64 {
+        let mut t = start as f64;
+        for &interval in intervals_us {
+            t += interval * CYCLES_PER_US as f64;
+            stepper.step(t as u64, true);
+        }
+        t as u64
+    }
+
+    #[test]
+    fn slow_steps_should_be_followed_exactly() {
+        let mut stepper = Stepper::new(StepperLimits::default());
+        stepper.set_driver(0, true, false, false);
+        let end = run(&mut stepper, 0, &[2500.0; 100]); // 400 steps/s, below pull-in
+        let state = stepper.state_at(end + 16_000_000);
+        assert_eq!(state.field_half_steps, 200);
+        assert!((state.rotor_half_steps - 200.0).abs() < 1e-9);
+        assert_eq!(state.slips, 0);
+    }
+
+    #[test]
+    fn a_start_above_pull_in_should_stall() {
+        let mut stepper = Stepper::new(StepperLimits::default());
+        stepper.set_driver(0, true, false, false);
+        let end = run(&mut stepper, 0, &[1000.0; 200]); // 1000 steps/s from rest
+        let state = stepper.state_at(end + 16_000_000);
+        assert!(state.slips >= 1);
+        assert!(state.lost_half_steps().abs() >= 8.0, "{state:?}");
+        assert_eq!(state.lost_half_steps() % 8.0, 0.0, "whole electrical periods");
+    }
+
+    #[test]
+    fn a_disabled_driver_should_not_turn_the_rotor() {
+        let mut stepper = Stepper::new(StepperLimits::default());
+        run(&mut stepper, 0, &[5000.0; 10]);
+        let state = stepper.state();
+        assert_eq!(state.field_half_steps, 20);
+        assert_eq!(state.rotor_half_steps, 0.0);
+        // Enabling pulls the rotor to the nearest position of the field's phase: 20 is 2.5
+        // periods away, so 16 or 24.
+        stepper.set_driver(200_000_000, true, false, false);
+        assert_eq!(stepper.state().rotor_half_steps.rem_euclid(8.0), 4.0);
+    }
+}
