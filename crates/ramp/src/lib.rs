@@ -2,13 +2,15 @@
 //!
 //! # Data flow
 //!
-//! 1. **Setup** ([`Planner::try_new`], may divide, runs once per parameter set): the
-//!    [`Params`] (a [`Profile`] from seed §6.6.4, the start-stop rate `n_s`, the target rate
+//! 1. **Setup** ([`Planner::try_new`], may divide, runs once per parameter set, `const fn`):
+//!    the [`Params`] (a [`Profile`] from seed §6.6.4, the start-stop rate `n_s`, the target rate
 //!    `n_0` and the timer frequency) are validated and turned into a small table of support
 //!    points `(k_i, c_i)` of the acceleration phase: the interval `c` in timer ticks against the
-//!    ramp index `k` (steps since `n_s`). The points are placed adaptively, densely where the
-//!    curve bends, and each segment stores its per-step drop as a quotient and a remainder.
-//!    The seed builds its S-curve the same way, piecewise linearly between support points.
+//!    ramp index `k` (steps since `n_s`). The points lie on step 1 and then geometrically
+//!    spaced steps, densely where the curve bends; each one's interval is the rate at the
+//!    middle of its step, found by bisection on the profile's closed form in 32-bit
+//!    arithmetic; each segment stores its per-step drop as a quotient and a remainder. The
+//!    seed builds its S-curve the same way, piecewise linearly between support points.
 //! 2. **Per step** ([`Planner::next_interval`], cheap, for the timer compare interrupt): the
 //!    planner walks the table one ramp index up (accelerate), down (decelerate: the same table
 //!    backwards, so braking mirrors acceleration) or not at all (cruise), with a
@@ -44,17 +46,21 @@
 //!   plan up to 280; at the target, 25. Averaged over a 6400-step move with a reversal, a speed
 //!   change and short moves: 67–77 cycles. So the planner keeps up with steps 280 cycles
 //!   (17.5 µs, 4.4 ticks at 250 kHz) apart, about 57 000 steps/s.
-//! - **Setup** ([`Planner::try_new`]; `u64` arithmetic, about 3–4 profile evaluations per
-//!   support point): on the same AVR 0.52 M cycles (33 ms) linear, 0.84 M (52 ms) S-curve,
-//!   1.12 M (70 ms) exponential; 1.5–3.5 µs on a desktop host. Commands ([`Planner::move_to`],
-//!   [`Planner::stop`], [`Planner::set_speed_limit`]) replan in about 430 cycles;
-//!   [`Planner::try_speed_limit`] (a 32-bit division and a table scan) only reads the planner,
+//! - **Setup** ([`Planner::try_new`]; 16- and 32-bit arithmetic, no `u64`, sixteen
+//!   evaluations of the profile per support point): on the same AVR 0.18 M cycles (11 ms)
+//!   linear, 0.27 M (17 ms) S-curve, 0.38 M (24 ms) exponential, in about 3.4 KB of flash
+//!   (of which the 32-bit multiply-divide of the ramp length is 0.4 KB). Being a `const fn`,
+//!   it also runs in the compiler: firmware with constant parameters can keep a ready table
+//!   (`static PLANNER: … = match Planner::try_new(…) { Ok(p) => p, Err(_) => panic!() };`)
+//!   and link none of the setup. Commands ([`Planner::move_to`], [`Planner::stop`],
+//!   [`Planner::set_speed_limit`]) replan in 310–350 cycles; [`Planner::try_speed_limit`] (a
+//!   32-bit division and a table scan, 2.2 k cycles with the replan) only reads the planner,
 //!   so firmware can run it outside the critical section it shares with the step interrupt.
+//!   Planning and the per-step walk take about 2.1 KB of flash together.
 //! - **Accuracy**: between support points the interval is a straight line in the step index.
 //!   Against the ideal time between steps `k` and `k + 1`, the default table stays within
-//!   6.5 % for `n_0/n_s <= 10` and within 17 % up to `n_0/n_s = 80`; on the convex parts of a
-//!   curve the chord lies above it, so the motion there is gentler, not harsher. 32 points
-//!   keep every tested case within 3.5 % (see `tests/accuracy.rs`).
+//!   4.3 % for `n_0/n_s <= 10` and within 9.2 % up to `n_0/n_s = 80`; 32 points keep every
+//!   tested case within 2.3 % (see `tests/accuracy.rs`).
 //!
 //! # Example
 //!

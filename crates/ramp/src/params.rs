@@ -1,6 +1,7 @@
 //! Ramp parameters (seed §6.6.4).
 
-/// The largest target rate a planner accepts; it keeps every setup product within `u64`.
+/// The largest target rate a planner accepts; it keeps the setup's intermediate values within
+/// 32 bits.
 ///
 /// # Units
 ///

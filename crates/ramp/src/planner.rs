@@ -207,8 +207,9 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// # Cost
     ///
-    /// Some tens of evaluations of the profile with `u64` arithmetic (see the crate docs for
-    /// measured numbers). Not for an interrupt handler.
+    /// Sixteen evaluations of the profile per support point in 16- and 32-bit arithmetic (see
+    /// the crate docs for measured numbers). Not for an interrupt handler. A `const fn`: for
+    /// constant parameters the compiler can build the planner instead.
     pub const fn try_new(params: Params) -> Result<Self, PlanError> {
         let mut segments = [Segment { start: 0, quotient: 0, remainder: 0 }; POINTS];
         let ends = match build(&params, &mut segments) {
@@ -596,7 +597,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// # Cost
     ///
-    /// One 32-bit division, a scan of the table with a 32-bit product per support point and
+    /// One 32-bit division, a scan of the table with a 16-bit product per support point and
     /// one more division: some thousands of AVR cycles. Not for every step.
     pub fn try_speed_limit(&self, rate_steps_per_s: u32) -> Result<SpeedLimit, PlanError> {
         let interval = self.interval_for_rate(rate_steps_per_s)?;
@@ -609,7 +610,7 @@ impl<const POINTS: usize> Planner<POINTS> {
     ///
     /// # Cost
     ///
-    /// A replan: a few 32-bit operations (about 430 AVR cycles).
+    /// A replan: a few 32-bit operations (about 350 AVR cycles).
     pub fn set_speed_limit(&mut self, limit: SpeedLimit) {
         let remaining = self.remaining();
         self.level_cap = limit.ramp_index.min(self.ramp_steps());

@@ -103,7 +103,11 @@ fn default_table_must_track_the_ideal_curves() {
             error * 100.0,
             fine * 100.0
         );
-        assert!(error < 0.17, "{params:?}: {error}");
-        assert!(fine < 0.04, "{params:?}: {fine}");
+        // Measured: at most 4.3 % for n_0/n_s <= 10 and 9.2 % up to 80 with 12 points, and
+        // 2.3 % with 32 points.
+        let ratio = params.target_rate_steps_per_s / params.start_stop_rate_steps_per_s;
+        let bound = if ratio <= 10 { 0.06 } else { 0.10 };
+        assert!(error < bound, "{params:?}: {error}");
+        assert!(fine < 0.025, "{params:?}: {fine}");
     }
 }
