@@ -3,9 +3,9 @@
 //! - **Outputs** — STEP, DIR, ENABLE and HALF of both motors and the decoder's A0 – A3
 //!   (docs/hardware.md, ATmega328P) — are watched with their cycle stamps and replayed into
 //!   the model in cycle order after each slice of simulation. STEP edges come from Timer1's
-//!   compare outputs, so they carry the exact cycle of the hardware; the other lines are also
-//!   compared with the port registers after every slice, so that a level simavr changed without
-//!   an edge (at a reset) is not missed.
+//!   compare outputs (simavr reports them in a way the replay has to undo, see `step_line`); every line is
+//!   also compared with its port register after each slice, so that a level simavr changed
+//!   without an edge (at a reset) is not missed.
 //! - **Analog inputs**: before each slice the ADC channels get the model's voltages. A slice
 //!   is at most [`SLICE_CYCLES`] long and ends where a sensor's output may change, so the ADC
 //!   always converts the level the sensor shows at that instant.
@@ -94,6 +94,8 @@ pub struct AvrSim {
     analog: [Option<u32>; 8],
     drivers: [(bool, bool); 2],
     directions: [bool; 2],
+    /// The STEP lines' levels as replayed.
+    step_levels: [bool; 2],
     decoder: u8,
 }
 
@@ -118,6 +120,7 @@ impl AvrSim {
             analog: [None; 8],
             drivers: [(false, false); 2],
             directions: [false; 2],
+            step_levels: [false; 2],
             decoder: 0,
         })
     }
@@ -163,32 +166,83 @@ impl AvrSim {
         for (index, watch) in self.watches.iter().enumerate() {
             edges.extend(self.avr.take_edges(watch.id).into_iter().map(|e| (e.cycle, index, e.high)));
         }
+        // Stable: one pin's edges within a cycle keep their order.
         edges.sort_by_key(|&(cycle, index, _)| (cycle, index));
         let mut position = 0;
         while position < edges.len() {
             let cycle = edges[position].0;
             while position < edges.len() && edges[position].0 == cycle {
-                let (_, index, high) = edges[position];
-                self.apply(cycle, index, high);
-                position += 1;
+                let index = edges[position].1;
+                let mut levels = Vec::new();
+                while position < edges.len() && edges[position].0 == cycle && edges[position].1 == index
+                {
+                    levels.push(edges[position].2);
+                    position += 1;
+                }
+                match self.watches[index].role {
+                    Role::Step(motor) => self.step_line(cycle, motor, &levels),
+                    _ => {
+                        for high in levels {
+                            self.apply(index, high);
+                        }
+                    }
+                }
             }
             self.latch(cycle);
         }
     }
 
-    /// The port registers of the plain outputs, against the levels seen.
+    /// A STEP line's reported levels within one cycle.
+    ///
+    /// simavr drives a compare output by writing the port register and raising the pin's IRQ
+    /// with its "output" flag set; the pin watch reads any non-zero value as high, so a forced
+    /// clear (the end of every step pulse) is reported as low *and then high* in the same cycle,
+    /// and the next compare's rising edge is then lost to the watch's de-duplication. A low
+    /// followed by a high in one cycle is therefore taken as a clear, and a clear of a line
+    /// this replay holds low means a pulse began unseen: its step is counted at the clear.
+    /// [`AvrSim::reconcile`] catches a line left high (a compare without an interrupt).
+    fn step_line(&mut self, cycle: u64, motor: usize, levels: &[bool]) {
+        let mut k = 0;
+        while k < levels.len() {
+            let forced_clear = !levels[k] && levels.get(k + 1) == Some(&true);
+            if forced_clear || levels[k] {
+                if !self.step_levels[motor] {
+                    self.model.borrow_mut().step(cycle, motor, self.directions[motor]);
+                }
+                self.step_levels[motor] = !forced_clear;
+                k += if forced_clear { 2 } else { 1 };
+            } else {
+                self.step_levels[motor] = false;
+                k += 1;
+            }
+        }
+    }
+
+    /// The port registers against the levels seen: the plain outputs (a level simavr changed
+    /// without an edge, at a reset), and the STEP lines, whose register simavr keeps as the
+    /// compare output drives it (a rising edge the watch did not report).
     fn reconcile(&mut self) {
         let cycle = self.avr.cycles();
         let mut changed = false;
         for index in 0..self.watches.len() {
-            let watch = &self.watches[index];
-            if matches!(watch.role, Role::Step(_)) {
-                continue; // the compare output, not the port register, drives STEP
-            }
-            let (level, _) = self.avr.pin(watch.port, watch.bit);
-            if level != watch.level {
-                self.apply(cycle, index, level);
-                changed = true;
+            let (port, bit, role) = {
+                let watch = &self.watches[index];
+                (watch.port, watch.bit, watch.role)
+            };
+            let (level, _) = self.avr.pin(port, bit);
+            match role {
+                Role::Step(motor) => {
+                    if level && !self.step_levels[motor] {
+                        self.model.borrow_mut().step(cycle, motor, self.directions[motor]);
+                    }
+                    self.step_levels[motor] = level;
+                }
+                _ => {
+                    if level != self.watches[index].level {
+                        self.apply(index, level);
+                        changed = true;
+                    }
+                }
             }
         }
         if changed {
@@ -196,18 +250,11 @@ impl AvrSim {
         }
     }
 
-    fn apply(&mut self, cycle: u64, index: usize, high: bool) {
+    fn apply(&mut self, index: usize, high: bool) {
         let watch = &mut self.watches[index];
-        let rising = high && !watch.level;
         watch.level = high;
-        match watch.role {
-            Role::Step(motor) => {
-                if rising {
-                    self.model.borrow_mut().step(cycle, motor, self.directions[motor]);
-                }
-            }
-            Role::Direction(motor) => self.directions[motor] = high,
-            Role::Enable(_) | Role::Half(_) | Role::Decoder(_) => {}
+        if let Role::Direction(motor) = watch.role {
+            self.directions[motor] = high;
         }
     }
 

@@ -103,6 +103,9 @@ pub struct Stepper {
     state: StepperState,
     /// Rotor speed, half-steps/s.
     velocity: f64,
+    /// Where the rotor sits relative to the field when in step: a whole number of electrical
+    /// periods, changed by every loss of synchronism.
+    offset_half_steps: i64,
 }
 
 impl Stepper {
@@ -123,6 +126,7 @@ impl Stepper {
                 last_step_cycles: None,
             },
             velocity: 0.0,
+            offset_half_steps: 0,
         }
     }
 
@@ -177,22 +181,23 @@ impl Stepper {
             }
             return;
         }
-        let field = self.state.field_half_steps as f64;
+        // Where the field holds the rotor.
+        let target = (self.state.field_half_steps + self.offset_half_steps) as f64;
         if rate <= pull_in && self.velocity.abs() <= pull_in {
-            self.state.rotor_half_steps = field;
+            self.state.rotor_half_steps = target;
             self.velocity = direction as f64 * rate;
             return;
         }
         let dt = dt_s.unwrap_or(0.0).max(1e-9);
         let accel = 2.0 * self.limits.max_accel_sps2;
         let top = 2.0 * self.limits.pull_out_sps;
-        let wanted = (field - self.state.rotor_half_steps) / dt;
+        let wanted = (target - self.state.rotor_half_steps) / dt;
         let end = wanted
             .clamp(self.velocity - accel * dt, self.velocity + accel * dt)
             .clamp(-top, top);
         self.state.rotor_half_steps += 0.5 * (self.velocity + end) * dt;
         self.velocity = end;
-        if (field - self.state.rotor_half_steps).abs() > 2.0 * self.limits.slip_full_steps {
+        if (target - self.state.rotor_half_steps).abs() > 2.0 * self.limits.slip_full_steps {
             self.state.synchronous = false;
             self.state.slips += 1;
             self.velocity = 0.0;
@@ -211,7 +216,8 @@ impl Stepper {
             return;
         }
         if self.state.synchronous {
-            self.state.rotor_half_steps = self.state.field_half_steps as f64;
+            self.state.rotor_half_steps =
+                (self.state.field_half_steps + self.offset_half_steps) as f64;
         } else {
             self.lock();
         }
@@ -222,7 +228,9 @@ impl Stepper {
         let field = self.state.field_half_steps;
         let period = ELECTRICAL_PERIOD_HALF_STEPS as f64;
         let periods = ((self.state.rotor_half_steps - field as f64) / period).round();
-        self.state.rotor_half_steps = field as f64 + periods * period;
+        // Whole periods of a rotor position that is within the motor's range.
+        self.offset_half_steps = periods as i64 * ELECTRICAL_PERIOD_HALF_STEPS;
+        self.state.rotor_half_steps = (field + self.offset_half_steps) as f64;
         self.state.synchronous = true;
         self.velocity = 0.0;
     }
