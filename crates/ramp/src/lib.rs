@@ -48,8 +48,9 @@
 //!   (17.5 µs, 4.4 ticks at 250 kHz) apart, about 57 000 steps/s.
 //! - **Setup** ([`Planner::try_new`]; 16- and 32-bit arithmetic, no `u64`, sixteen
 //!   evaluations of the profile per support point): on the same AVR 0.18 M cycles (11 ms)
-//!   linear, 0.27 M (17 ms) S-curve, 0.38 M (24 ms) exponential, in about 3.4 KB of flash
-//!   (of which the 32-bit multiply-divide of the ramp length is 0.4 KB). Being a `const fn`,
+//!   linear, 0.27 M (17 ms) S-curve, 0.38 M (24 ms) exponential (2.5–4.8 µs on a desktop
+//!   host), in about 3.4 KB of flash (of which the 32-bit multiply-divide of the ramp length
+//!   is 0.4 KB). Being a `const fn`,
 //!   it also runs in the compiler: firmware with constant parameters can keep a ready table
 //!   (`static PLANNER: … = match Planner::try_new(…) { Ok(p) => p, Err(_) => panic!() };`)
 //!   and link none of the setup. Commands ([`Planner::move_to`], [`Planner::stop`],

@@ -19,8 +19,9 @@
 //! 1. The first interior point is step 1, so that the chord from `(0, c_s)` does not have to
 //!    stand for the steep start of a ramp from a low start-stop rate.
 //! 2. The others are spaced geometrically in `x + x_0` up to `J`, with `x_0 = n_s²/(2·a_0)`
-//!    for the acceleration `a_0` at the start (`a`, or `Δ/τ` for the exponential): the
-//!    distance a ramp with that acceleration would need from standstill to `n_s`. For the
+//!    for the acceleration `a_0` (the peak `a` of the linear ramp and the S-curve, `Δ/τ` at
+//!    the start of the exponential): the distance a ramp with that acceleration would need
+//!    from standstill to `n_s`. For the
 //!    linear ramp, `c ∝ 1/√(x + x_0)`, so this is a geometric spacing of the intervals, the
 //!    same ratio for every segment; the other ramps bend most near their start too. The
 //!    logarithms are Mitchell's piecewise-linear ones: only the spacing depends on them.
