@@ -31,8 +31,8 @@ pub enum PlanError {
     RampTooLong,
     /// A requested rate is outside `n_s ..= n_0` of the planned ramp.
     RateOutOfRange,
-    /// An intermediate result of the setup overflowed (not reachable with parameters inside
-    /// the documented ranges).
+    /// An intermediate result of the setup overflowed. The setup keeps every intermediate
+    /// value within 32 bits for the documented ranges and does not return it.
     Overflow,
 }
 
