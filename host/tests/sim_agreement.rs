@@ -111,10 +111,10 @@ const RAMPS: [RampConfig; 7] = [
     emr_module::motion::DEFAULT_RAMP,
     RampConfig { profile: RampProfile::Linear, start_rate_sps: 100, max_rate_sps: 600, accel: 2000 },
     // Steeper than the motor: it loses steps, in both backends alike.
-    RampConfig { profile: RampProfile::Linear, start_rate_sps: 200, max_rate_sps: 3000, accel: 30_000 },
-    RampConfig { profile: RampProfile::Linear, start_rate_sps: 1200, max_rate_sps: 1500, accel: 4000 },
-    RampConfig { profile: RampProfile::Exponential, start_rate_sps: 200, max_rate_sps: 1000, accel: 60 },
-    RampConfig { profile: RampProfile::SCurve, start_rate_sps: 200, max_rate_sps: 1200, accel: 6000 },
+    RampConfig { profile: RampProfile::Linear, start_rate_sps: 400, max_rate_sps: 5000, accel: 60_000 },
+    RampConfig { profile: RampProfile::Linear, start_rate_sps: 1500, max_rate_sps: 2000, accel: 10_000 },
+    RampConfig { profile: RampProfile::Exponential, start_rate_sps: 400, max_rate_sps: 2000, accel: 60 },
+    RampConfig { profile: RampProfile::SCurve, start_rate_sps: 400, max_rate_sps: 2400, accel: 12_000 },
     // Refused: a zero start rate.
     RampConfig { profile: RampProfile::Linear, start_rate_sps: 0, max_rate_sps: 1000, accel: 4000 },
 ];

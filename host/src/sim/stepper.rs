@@ -21,8 +21,9 @@
 //! - with the driver disabled it stays where it is; enabling it pulls it onto the nearest
 //!   position with the field's phase.
 //!
-//! The defaults let [`emr_module::motion::DEFAULT_RAMP`] (200 → 1000 steps/s at 4000 steps/s²,
-//! full steps) run without loss, with a factor of three in acceleration to spare.
+//! The defaults let [`emr_module::motion::DEFAULT_RAMP`] (400 → 2000 steps/s at 10,000
+//! steps/s², full steps) run without loss, with half as much again in rate and three times the
+//! acceleration to spare; `host/tests/sim_native.rs` checks it.
 
 use super::clock::seconds_from_cycles;
 
@@ -45,13 +46,13 @@ pub struct StepperLimits {
 }
 
 impl Default for StepperLimits {
-    /// 500 steps/s pull-in, 1600 steps/s pull-out, 12,000 steps/s² — a small 3.6° can-stack
-    /// motor turning a light head through a 1:64 gearbox.
+    /// 600 steps/s pull-in, 3000 steps/s pull-out, 30,000 steps/s² — a 3.6° hybrid motor on
+    /// a chopper drive, turning a light head through a 1:64 gearbox.
     fn default() -> Self {
         Self {
-            pull_in_sps: 500.0,
-            pull_out_sps: 1600.0,
-            max_accel_sps2: 12_000.0,
+            pull_in_sps: 600.0,
+            pull_out_sps: 3000.0,
+            max_accel_sps2: 30_000.0,
             slip_full_steps: 2.0,
             settle_ms: 20.0,
         }
@@ -273,7 +274,7 @@ mod tests {
     fn a_start_above_pull_in_should_stall() {
         let mut stepper = Stepper::new(StepperLimits::default());
         stepper.set_driver(0, true, false, false);
-        let end = run(&mut stepper, 0, &[1000.0; 200]); // 1000 steps/s from rest
+        let end = run(&mut stepper, 0, &[1000.0; 200]); // 1000 steps/s from rest, above pull-in
         let state = stepper.state_at(end + 16_000_000);
         assert!(state.slips >= 1);
         assert!(state.lost_half_steps().abs() >= 8.0, "{state:?}");
