@@ -91,7 +91,8 @@ fn random_room(rng: &mut ChaCha8Rng) -> (Room, emr_host::mapping::pose::Pose) {
     let mut shapes = vec![outline];
     for index in 0..rng.random_range(0..=4) {
         let size = [rng.random_range(0.1..0.6), rng.random_range(0.1..0.6)];
-        let center = Point2::new(rng.random_range(0.3..width - 0.3), rng.random_range(0.3..height - 0.3));
+        let center =
+            Point2::new(rng.random_range(0.3..width - 0.3), rng.random_range(0.3..height - 0.3));
         let yaw = rng.random_range(0.0..std::f64::consts::PI);
         let r = reflectance(rng);
         shapes.push(
@@ -100,7 +101,8 @@ fn random_room(rng: &mut ChaCha8Rng) -> (Room, emr_host::mapping::pose::Pose) {
     }
     let room = Room::new("random", shapes).unwrap();
     loop {
-        let p = Point2::new(rng.random_range(0.3..width - 0.3), rng.random_range(0.3..height - 0.3));
+        let p =
+            Point2::new(rng.random_range(0.3..width - 0.3), rng.random_range(0.3..height - 0.3));
         if room.is_free_with_clearance(p, 0.25) {
             return (room, pose(p.x, p.y, rng.random_range(-3.1..3.1)));
         }
@@ -109,12 +111,37 @@ fn random_room(rng: &mut ChaCha8Rng) -> (Room, emr_host::mapping::pose::Pose) {
 
 const RAMPS: [RampConfig; 7] = [
     emr_module::motion::DEFAULT_RAMP,
-    RampConfig { profile: RampProfile::Linear, start_rate_sps: 100, max_rate_sps: 600, accel: 2000 },
+    RampConfig {
+        profile: RampProfile::Linear,
+        start_rate_sps: 100,
+        max_rate_sps: 600,
+        accel: 2000,
+    },
     // Steeper than the motor: it loses steps, in both backends alike.
-    RampConfig { profile: RampProfile::Linear, start_rate_sps: 400, max_rate_sps: 5000, accel: 60_000 },
-    RampConfig { profile: RampProfile::Linear, start_rate_sps: 1500, max_rate_sps: 2000, accel: 10_000 },
-    RampConfig { profile: RampProfile::Exponential, start_rate_sps: 400, max_rate_sps: 2000, accel: 60 },
-    RampConfig { profile: RampProfile::SCurve, start_rate_sps: 400, max_rate_sps: 2400, accel: 12_000 },
+    RampConfig {
+        profile: RampProfile::Linear,
+        start_rate_sps: 400,
+        max_rate_sps: 5000,
+        accel: 60_000,
+    },
+    RampConfig {
+        profile: RampProfile::Linear,
+        start_rate_sps: 1500,
+        max_rate_sps: 2000,
+        accel: 10_000,
+    },
+    RampConfig {
+        profile: RampProfile::Exponential,
+        start_rate_sps: 400,
+        max_rate_sps: 2000,
+        accel: 60,
+    },
+    RampConfig {
+        profile: RampProfile::SCurve,
+        start_rate_sps: 400,
+        max_rate_sps: 2400,
+        accel: 12_000,
+    },
     // Refused: a zero start rate.
     RampConfig { profile: RampProfile::Linear, start_rate_sps: 0, max_rate_sps: 1000, accel: 4000 },
 ];
@@ -313,7 +340,8 @@ fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
         ..SimConfig::default()
     };
     let native = SimModule::new(config.clone()).map_err(|e| e.to_string())?;
-    let avr = match SimModule::new(SimConfig { backend: Backend::Avr { firmware: None }, ..config }) {
+    let avr = match SimModule::new(SimConfig { backend: Backend::Avr { firmware: None }, ..config })
+    {
         Ok(avr) => avr,
         Err(error) => return stale(&format!("{error}")),
     };
@@ -327,7 +355,11 @@ fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
         ));
     }
     if normalise(native_ready.clone()) != normalise(avr_ready.clone()) {
-        return Err(format!("ready events differ:\n native {}\n avr    {}", hex(&native_ready), hex(&avr_ready)));
+        return Err(format!(
+            "ready events differ:\n native {}\n avr    {}",
+            hex(&native_ready),
+            hex(&avr_ready)
+        ));
     }
     let mut budget = Budget { sweeps: 1, resets: 1 };
     let mut history: Vec<String> = Vec::new();
@@ -384,10 +416,15 @@ fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
         }
         if request == Request::Reset && ok {
             let timeout = Duration::from_secs(2);
-            let (n, a) = (ready_event(&mut pair.native, timeout), ready_event(&mut pair.avr, timeout));
+            let (n, a) =
+                (ready_event(&mut pair.native, timeout), ready_event(&mut pair.avr, timeout));
             let (Some(n), Some(a)) = (n, a) else { return Err("no ready event after `z`".into()) };
             if normalise(n.clone()) != normalise(a.clone()) {
-                return Err(format!("ready events after `z` differ:\n native {}\n avr    {}", hex(&n), hex(&a)));
+                return Err(format!(
+                    "ready events after `z` differ:\n native {}\n avr    {}",
+                    hex(&n),
+                    hex(&a)
+                ));
             }
         }
         // Let a move finish, and the head sensor measure twice after it.
@@ -433,10 +470,8 @@ fn stale(why: &str) -> Result<Option<Outcome>, String> {
 
 #[test]
 fn native_and_avr_must_answer_alike() {
-    let cases: u64 = std::env::var("EMR_SIM_AGREEMENT_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(8);
+    let cases: u64 =
+        std::env::var("EMR_SIM_AGREEMENT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
     let started = Instant::now();
     let (mut commands, mut simulated, mut native_time, mut avr_time) =
         (0, Duration::ZERO, Duration::ZERO, Duration::ZERO);
@@ -479,14 +514,30 @@ fn normalising_should_touch_only_the_legitimate_fields() {
     };
     let emit = |status: emr_proto::Status| {
         let mut raw = [0u8; 80];
-        let frame = ResponseFrame { seq: 1, op: opcode::STATUS, outcome: Ok(emr_proto::Response::Status(status)) };
+        let frame = ResponseFrame {
+            seq: 1,
+            op: opcode::STATUS,
+            outcome: Ok(emr_proto::Response::Status(status)),
+        };
         let len = frame.emit(&mut raw).unwrap();
         raw[..len].to_vec()
     };
-    let host = emr_proto::Status { firmware_version: [0, 1, 0], mcu: emr_proto::Mcu::HostSimulation, uptime_ms: 1, scan_ms: 5, ..status };
+    let host = emr_proto::Status {
+        firmware_version: [0, 1, 0],
+        mcu: emr_proto::Mcu::HostSimulation,
+        uptime_ms: 1,
+        scan_ms: 5,
+        ..status
+    };
     assert_eq!(normalise(emit(status)), normalise(emit(host)));
-    assert_ne!(normalise(emit(status)), normalise(emit(emr_proto::Status { last_error: 3, ..status })));
-    assert_ne!(normalise(emit(status)), normalise(emit(emr_proto::Status { scan_points: 8, ..status })));
+    assert_ne!(
+        normalise(emit(status)),
+        normalise(emit(emr_proto::Status { last_error: 3, ..status }))
+    );
+    assert_ne!(
+        normalise(emit(status)),
+        normalise(emit(emr_proto::Status { scan_points: 8, ..status }))
+    );
 }
 
 #[test]

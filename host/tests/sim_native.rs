@@ -128,8 +128,18 @@ fn a_gentle_ramp_should_not_lose_steps() {
 #[test]
 fn a_too_steep_ramp_should_lose_steps() {
     for ramp in [
-        RampConfig { profile: RampProfile::Linear, start_rate_sps: 400, max_rate_sps: 5000, accel: 60_000 },
-        RampConfig { profile: RampProfile::Linear, start_rate_sps: 1500, max_rate_sps: 2000, accel: 10_000 },
+        RampConfig {
+            profile: RampProfile::Linear,
+            start_rate_sps: 400,
+            max_rate_sps: 5000,
+            accel: 60_000,
+        },
+        RampConfig {
+            profile: RampProfile::Linear,
+            start_rate_sps: 1500,
+            max_rate_sps: 2000,
+            accel: 10_000,
+        },
     ] {
         let mut scanner = scanner(SimConfig::default());
         motor(&mut scanner, MotorCommand::Configure(ramp));
@@ -182,7 +192,10 @@ fn energy_accounts_should_add_up() {
     motor(&mut scanner, MotorCommand::MoveTo { angle_cdeg: 4500 });
     wait_standing(&mut scanner);
     let after = scanner.transport_mut().energy();
-    assert!(after.motors_j[0] - holding.motors_j[0] > 2.0 * 0.58 * 7.0 * 0.5 * (after.elapsed_s - holding.elapsed_s));
+    assert!(
+        after.motors_j[0] - holding.motors_j[0]
+            > 2.0 * 0.58 * 7.0 * 0.5 * (after.elapsed_s - holding.elapsed_s)
+    );
 
     // The parts make the whole, and the clock is the simulation's.
     let sum = after.mcu_j + after.sensors_j + after.motors_j[0] + after.motors_j[1];

@@ -13,7 +13,13 @@ use nalgebra::Point2;
 
 /// Measures `count` times at `range_m` and returns the held outputs (volts), each read in the
 /// middle of its hold, away from the spikes.
-fn held_outputs(model: SensorModel, range_m: f64, reflectance: f64, seed: u64, count: u64) -> Vec<f64> {
+fn held_outputs(
+    model: SensorModel,
+    range_m: f64,
+    reflectance: f64,
+    seed: u64,
+    count: u64,
+) -> Vec<f64> {
     let mut sensor = SharpSensor::new(SharpParams::typical(model), seed, 1);
     sensor.set_power(0, true);
     let (cycle, delay) = (sensor.cycle_cycles(), sensor.delay_cycles());
@@ -46,7 +52,10 @@ fn outputs_should_follow_the_typical_curve_within_the_noise() {
             let (mean, sigma) = mean_and_sigma(&outputs);
             let typical = model.curve().volts(d_cm);
             // 400 samples: the mean within 4 standard errors (6 mV), the spread near 30 mV.
-            assert!((mean - typical).abs() < 0.006, "{model} at {d_cm} cm: mean {mean} V, curve {typical} V");
+            assert!(
+                (mean - typical).abs() < 0.006,
+                "{model} at {d_cm} cm: mean {mean} V, curve {typical} V"
+            );
             assert!((sigma - 0.030).abs() < 0.005, "{model} at {d_cm} cm: sigma {sigma} V");
         }
     }
@@ -71,7 +80,8 @@ fn gray_targets_should_read_a_little_lower_than_white_ones() {
 fn the_output_should_hold_between_measurements_and_spike_at_the_led_pulses() {
     let mut sensor = SharpSensor::new(SharpParams::typical(SensorModel::Gp2y0a02yk0f), 11, 1);
     sensor.set_power(0, true);
-    let (cycle, delay, spike) = (sensor.cycle_cycles(), sensor.delay_cycles(), sensor.spike_cycles());
+    let (cycle, delay, spike) =
+        (sensor.cycle_cycles(), sensor.delay_cycles(), sensor.spike_cycles());
     let end = 20 * cycle;
     let step = CYCLES_PER_MS / 10;
     let mut previous = sensor.volts(0);
@@ -118,7 +128,10 @@ fn a_reading_during_the_warm_up_should_be_garbage() {
         sensor.set_power(0, true);
         sensor.measure(Sight { range_m: Some(d_cm / 100.0), reflectance: WHITE });
         let first_valid = sensor.first_valid_cycles();
-        assert!(first_valid > sensor.cycle_cycles() && first_valid <= sensor.cycle_cycles() + 5 * CYCLES_PER_MS);
+        assert!(
+            first_valid > sensor.cycle_cycles()
+                && first_valid <= sensor.cycle_cycles() + 5 * CYCLES_PER_MS
+        );
         let mut t = CYCLES_PER_MS + CYCLES_PER_MS / 2;
         while t < first_valid {
             assert!(sensor.warming_up(t));
@@ -150,7 +163,9 @@ fn below_the_peak_distance_the_output_should_fall_again() {
 /// A model with one fixed sensor on input 2 looking along +x from the origin, in a room with
 /// a wall at 1.2 m and a 2 cm post at 0.6 m whose centre is `post_deg` off the beam's axis.
 fn post_room(post_deg: f64) -> BoardModel {
-    let wall = Shape::rectangle("wall", ShapeKind::Wall, Point2::new(0.0, 0.0), [2.4, 2.4], 0.0, WHITE).unwrap();
+    let wall =
+        Shape::rectangle("wall", ShapeKind::Wall, Point2::new(0.0, 0.0), [2.4, 2.4], 0.0, WHITE)
+            .unwrap();
     let angle = post_deg.to_radians();
     let center = Point2::new(0.6 * angle.cos(), 0.6 * angle.sin());
     let post = Shape::rectangle("post", ShapeKind::Box, center, [0.02, 0.02], 0.0, WHITE).unwrap();

@@ -111,7 +111,13 @@ impl AvrSim {
         avr.attach_twi(Box::new(ModelBus(Rc::clone(&model))));
         let watches = PINS
             .iter()
-            .map(|&(port, bit, role)| Watch { id: avr.watch_pin(port, bit), port, bit, role, level: false })
+            .map(|&(port, bit, role)| Watch {
+                id: avr.watch_pin(port, bit),
+                port,
+                bit,
+                role,
+                level: false,
+            })
             .collect();
         Ok(Self {
             avr,
@@ -164,7 +170,9 @@ impl AvrSim {
     fn replay_edges(&mut self) {
         let mut edges: Vec<(u64, usize, bool)> = Vec::new();
         for (index, watch) in self.watches.iter().enumerate() {
-            edges.extend(self.avr.take_edges(watch.id).into_iter().map(|e| (e.cycle, index, e.high)));
+            edges.extend(
+                self.avr.take_edges(watch.id).into_iter().map(|e| (e.cycle, index, e.high)),
+            );
         }
         // Stable: one pin's edges within a cycle keep their order.
         edges.sort_by_key(|&(cycle, index, _)| (cycle, index));
@@ -174,7 +182,9 @@ impl AvrSim {
             while position < edges.len() && edges[position].0 == cycle {
                 let index = edges[position].1;
                 let mut levels = Vec::new();
-                while position < edges.len() && edges[position].0 == cycle && edges[position].1 == index
+                while position < edges.len()
+                    && edges[position].0 == cycle
+                    && edges[position].1 == index
                 {
                     levels.push(edges[position].2);
                     position += 1;
@@ -260,7 +270,8 @@ impl AvrSim {
 
     /// Hands the driver inputs and the decoder address, as the pins now stand, to the model.
     fn latch(&mut self, cycle: u64) {
-        let level = |role: Role| self.watches.iter().find(|w| w.role == role).is_some_and(|w| w.level);
+        let level =
+            |role: Role| self.watches.iter().find(|w| w.role == role).is_some_and(|w| w.level);
         let mut model = self.model.borrow_mut();
         for motor in 0..2 {
             let driver = (level(Role::Enable(motor)), level(Role::Half(motor)));

@@ -235,14 +235,15 @@ impl SimModule {
     pub fn new(config: SimConfig) -> Result<Self, SimError> {
         let model = Rc::new(RefCell::new(BoardModel::new(&config.model_config())));
         let runner = match &config.backend {
-            Backend::Native => {
-                Runner::Native(Box::new(native::NativeSim::boot(Rc::clone(&model), native_identity())))
-            }
+            Backend::Native => Runner::Native(Box::new(native::NativeSim::boot(
+                Rc::clone(&model),
+                native_identity(),
+            ))),
             #[cfg(feature = "avr")]
             Backend::Avr { firmware } => {
-                let elf = firmware
-                    .clone()
-                    .unwrap_or_else(|| crate::client::sim::default_firmware(emr_avrsim::Mcu::Atmega328p));
+                let elf = firmware.clone().unwrap_or_else(|| {
+                    crate::client::sim::default_firmware(emr_avrsim::Mcu::Atmega328p)
+                });
                 Runner::Avr(Box::new(avr::AvrSim::load(Rc::clone(&model), &elf)?))
             }
             #[cfg(not(feature = "avr"))]

@@ -181,7 +181,8 @@ impl BoardModel {
             None => Eeprom24c256::new(EEPROM_ADDRESS),
         };
         eeprom.write_protected = config.eeprom_write_protected;
-        let mut converters: Vec<u8> = config.converters.iter().copied().filter(|&k| k < 8).collect();
+        let mut converters: Vec<u8> =
+            config.converters.iter().copied().filter(|&k| k < 8).collect();
         converters.sort_unstable();
         converters.dedup();
         Self {
@@ -468,8 +469,8 @@ impl BoardModel {
                 let axis = self.pose * Point2::new(self.head.axis_m[0], self.head.axis_m[1]);
                 // Head angles are clockwise seen from above, yaws counter-clockwise.
                 let heading = yaw - self.head_angle_deg().to_radians();
-                let origin = axis
-                    + Vector2::new(heading.cos(), heading.sin()) * self.head.sensor_radius_m;
+                let origin =
+                    axis + Vector2::new(heading.cos(), heading.sin()) * self.head.sensor_radius_m;
                 (origin, heading)
             }
             Mount::Fixed { x_m, y_m, yaw_deg } => {
@@ -513,7 +514,8 @@ impl BoardModel {
     #[must_use]
     pub fn power_draw(&self) -> PowerDraw {
         let p = &self.energy_params;
-        let mut draw = PowerDraw { mcu_w: p.mcu_current_a * p.logic_supply_v, ..PowerDraw::default() };
+        let mut draw =
+            PowerDraw { mcu_w: p.mcu_current_a * p.logic_supply_v, ..PowerDraw::default() };
         for sensor in &self.sensors {
             if sensor.sharp.powered_since().is_some() {
                 draw.sensor_on = true;
@@ -526,10 +528,8 @@ impl BoardModel {
             if state.enabled {
                 let fraction = if state.reduced_current { p.holding_fraction } else { 1.0 };
                 draw.motor_enabled[motor] = true;
-                draw.motors_w[motor] = f64::from(state.phases_on())
-                    * p.phase_current_a
-                    * fraction
-                    * p.motor_supply_v;
+                draw.motors_w[motor] =
+                    f64::from(state.phases_on()) * p.phase_current_a * fraction * p.motor_supply_v;
             }
         }
         draw

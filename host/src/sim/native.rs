@@ -27,7 +27,7 @@ use std::collections::VecDeque;
 use std::rc::Rc;
 
 use embedded_hal::i2c::{self, ErrorKind, ErrorType, NoAcknowledgeSource, Operation};
-use emr_module::board::{Board, Motors, SerialLink, Sensors, System};
+use emr_module::board::{Board, Motors, Sensors, SerialLink, System};
 use emr_module::motion::{Axis, StepOut};
 use emr_module::{Identity, Module};
 use emr_proto::{MotorId, ResetCause};
@@ -388,7 +388,13 @@ impl Motors for SimBoard {
         self.advance(self.now + 2 * CYCLES_PER_US);
     }
 
-    fn set_driver(&mut self, motor: MotorId, enabled: bool, half_step: bool, reduced_current: bool) {
+    fn set_driver(
+        &mut self,
+        motor: MotorId,
+        enabled: bool,
+        half_step: bool,
+        reduced_current: bool,
+    ) {
         self.model.borrow_mut().set_driver(
             self.now,
             motor.index(),

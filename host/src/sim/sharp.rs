@@ -237,7 +237,8 @@ impl SharpSensor {
     /// Whether the output at `now` is still the warm-up's garbage (powered sensors only).
     #[must_use]
     pub fn warming_up(&self, now: u64) -> bool {
-        self.powered_since.is_some_and(|since| now.saturating_sub(since) < self.first_valid_cycles())
+        self.powered_since
+            .is_some_and(|since| now.saturating_sub(since) < self.first_valid_cycles())
     }
 
     /// The output at `now`, volts (0 when unpowered).
@@ -245,7 +246,8 @@ impl SharpSensor {
     pub fn volts(&self, now: u64) -> f64 {
         let Some(since) = self.powered_since else { return 0.0 };
         let age = now.saturating_sub(since);
-        let spike = if age % self.cycle_cycles < self.spike_cycles { self.params.spike_v } else { 0.0 };
+        let spike =
+            if age % self.cycle_cycles < self.spike_cycles { self.params.spike_v } else { 0.0 };
         let level = if age < self.first_valid_cycles() {
             self.garbage(age / CYCLES_PER_MS)
         } else {

@@ -163,7 +163,8 @@ impl Stepper {
 
     /// A STEP edge at `now`, clockwise when `clockwise`.
     pub fn step(&mut self, now: u64, clockwise: bool) {
-        let dt_s = self.state.last_step_cycles.map(|last| seconds_from_cycles(now.saturating_sub(last)));
+        let dt_s =
+            self.state.last_step_cycles.map(|last| seconds_from_cycles(now.saturating_sub(last)));
         self.settle(now);
         let stride: i64 = if self.state.half_step { 1 } else { 2 };
         let direction: i64 = if clockwise { 1 } else { -1 };
@@ -193,9 +194,8 @@ impl Stepper {
         let accel = 2.0 * self.limits.max_accel_sps2;
         let top = 2.0 * self.limits.pull_out_sps;
         let wanted = (target - self.state.rotor_half_steps) / dt;
-        let end = wanted
-            .clamp(self.velocity - accel * dt, self.velocity + accel * dt)
-            .clamp(-top, top);
+        let end =
+            wanted.clamp(self.velocity - accel * dt, self.velocity + accel * dt).clamp(-top, top);
         self.state.rotor_half_steps += 0.5 * (self.velocity + end) * dt;
         self.velocity = end;
         if (target - self.state.rotor_half_steps).abs() > 2.0 * self.limits.slip_full_steps {
