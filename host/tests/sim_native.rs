@@ -231,3 +231,23 @@ fn simulated_time_should_not_depend_on_the_host() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn the_head_should_turn_clockwise_from_the_robots_forward_axis() {
+    // The default pose: the middle of the default room (3 m × 2.5 m), facing east (+x).
+    let mut scanner = scanner(SimConfig::default());
+    let forward = scanner.transport_mut().true_range_m(1).unwrap();
+    assert!((forward - (3.0 - 1.5 - 0.02)).abs() < 1e-9, "east wall: {forward}");
+    // +90° is clockwise seen from above: south, towards y = 0.
+    motor(&mut scanner, MotorCommand::MoveTo { angle_cdeg: 9000 });
+    wait_standing(&mut scanner);
+    let sim = scanner.transport_mut();
+    let (origin, heading) = sim.model().sensor_ray(1).unwrap();
+    assert!((heading + std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{heading}");
+    assert!((origin.x - 1.5).abs() < 1e-9 && (origin.y - (1.25 - 0.02)).abs() < 1e-9);
+    assert!((sim.true_range_m(1).unwrap() - 1.23).abs() < 1e-9);
+    // A turned robot turns the beam with it (yaw counter-clockwise, REP 103).
+    sim.set_pose(pose(1.5, 1.25, std::f64::consts::FRAC_PI_2));
+    let (_, heading) = sim.model().sensor_ray(1).unwrap();
+    assert!(heading.abs() < 1e-9, "north-facing robot, head at 90° clockwise: east");
+}
