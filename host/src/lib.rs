@@ -18,6 +18,8 @@
 pub mod adc;
 pub mod calibration;
 pub mod client;
+pub mod demo;
+pub mod diagnosis;
 pub mod fit;
 pub mod image;
 pub mod mapping;

@@ -1,20 +1,24 @@
 //! `emr`: the emr-scanner's host tool. A thin shell: one function per subcommand, the logic in
 //! the `emr_host` library.
 
+mod commands;
+mod output;
+mod progress;
+
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use emr_host::adc::AdcKind;
 use emr_host::calibration::{self, ReadingUnit};
-use emr_host::client::{self, Endpoint, Scanner, Transport};
 use emr_host::fit::{self, Fit};
 use emr_host::image::{BankAssignment, build_eeprom};
 use emr_host::report::Report;
 use emr_host::sensor::{SensorModel, Transfer};
 use emr_host::trainer::{self, TrainOptions};
 use emr_host::training::TrainingSet;
-use emr_proto::{ResetCause, StatusFlags};
+use output::outln;
 
 #[derive(Parser)]
 #[command(name = "emr", version, about = "Host tool of the emr-scanner environment scanner")]
@@ -31,46 +35,28 @@ enum Command {
     Fit(FitArgs),
     /// Train a conversion network and write its EEPROM image and a report.
     Train(TrainArgs),
-    /// Build a complete 32 KiB EEPROM from network images.
-    Eeprom(EepromArgs),
+    /// Run the whole job on the simulated module: train and upload the networks, scan the
+    /// room, write the maps and a summary.
+    Demo(commands::demo::DemoArgs),
     /// Ask the module for its status: firmware version, MCU, state, reset cause, image slots.
-    Status(StatusArgs),
+    Status(commands::module::StatusArgs),
+    /// Read one input's raw ADC value.
+    Adc(commands::module::ReadArgs),
+    /// Read one input's distance through its network.
+    Distance(commands::module::ReadArgs),
+    /// Read every input several times and diagnose each (absent, open, short, noisy, …).
+    Sensors(commands::module::SensorsArgs),
+    /// Drive a stepper: on, off, half, full, left, right, step N, goto DEGREES, query.
+    Motor(commands::module::MotorArgs),
+    /// Scan the surroundings and fetch the samples and the local map.
+    Scan(commands::module::ScanArgs),
+    /// Upload a network image for a sensor input.
+    Upload(commands::module::UploadArgs),
+    /// EEPROM contents: build them from images, or dump or verify a module's.
+    #[command(subcommand)]
+    Eeprom(EepromCommand),
     /// Build a global map from a CARMEN log, correcting the odometry by scan matching.
     Map(MapArgs),
-}
-
-/// How to reach the module: exactly one of `--port` and `--sim`.
-#[derive(clap::Args)]
-#[group(required = true, multiple = false)]
-struct ConnectArgs {
-    /// Serial port of a real module (e.g. /dev/ttyUSB0).
-    #[arg(long)]
-    port: Option<String>,
-    /// The simulated module: the firmware ELF running in simavr.
-    #[arg(long)]
-    sim: bool,
-}
-
-/// Options of the simulated module.
-#[derive(clap::Args)]
-struct SimArgs {
-    /// MCU of the simulated module: atmega328p, atmega16 or atmega32.
-    #[arg(long, default_value = "atmega328p")]
-    mcu: String,
-    /// Firmware ELF for the simulator (default: the one `cargo xtask firmware` builds).
-    #[arg(long)]
-    firmware: Option<PathBuf>,
-}
-
-#[derive(clap::Args)]
-struct StatusArgs {
-    #[command(flatten)]
-    connect: ConnectArgs,
-    #[command(flatten)]
-    sim: SimArgs,
-    /// Print JSON instead of text.
-    #[arg(long)]
-    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -145,6 +131,17 @@ struct TrainArgs {
     epochs: u32,
 }
 
+/// What `emr eeprom` does.
+#[derive(Subcommand)]
+enum EepromCommand {
+    /// Build a complete 32 KiB EEPROM file from network images.
+    Build(EepromArgs),
+    /// Read a module's whole EEPROM into a file.
+    Dump(commands::module::DumpArgs),
+    /// Check a module's directory and every committed network image.
+    Verify(commands::module::VerifyArgs),
+}
+
 #[derive(clap::Args)]
 struct EepromArgs {
     /// A network image and its sensor inputs, as `FILE=1,2,5`; banks are given in order.
@@ -180,14 +177,34 @@ struct MapArgs {
     json: bool,
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
+fn main() -> ExitCode {
+    let outcome = match Cli::parse().command {
         Command::Models => models(),
         Command::Fit(args) => fit(&args),
         Command::Train(args) => train(&args),
-        Command::Eeprom(args) => eeprom(&args),
-        Command::Status(args) => status(&args),
+        Command::Demo(args) => commands::demo::run(&args),
+        Command::Status(args) => commands::module::status(&args),
+        Command::Adc(args) => commands::module::adc(&args),
+        Command::Distance(args) => commands::module::distance(&args),
+        Command::Sensors(args) => commands::module::sensors(&args),
+        Command::Motor(args) => commands::module::motor(&args),
+        Command::Scan(args) => commands::module::scan(&args),
+        Command::Upload(args) => commands::module::upload(&args),
+        Command::Eeprom(EepromCommand::Build(args)) => eeprom(&args),
+        Command::Eeprom(EepromCommand::Dump(args)) => commands::module::dump(&args),
+        Command::Eeprom(EepromCommand::Verify(args)) => commands::module::verify(&args),
         Command::Map(args) => map(&args),
+    };
+    let outcome = outcome.and_then(|()| match output::failure() {
+        Some(error) => Err(anyhow::Error::new(error).context("writing to standard output")),
+        None => Ok(()),
+    });
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::from(commands::exit_code(&error))
+        }
     }
 }
 
@@ -203,7 +220,7 @@ fn models() -> Result<()> {
     for model in SensorModel::ALL {
         let spec = model.spec();
         let (peak_cm, peak_v) = model.curve().peak();
-        println!(
+        outln!(
             "{:<13} id {}  {:>3}-{:<3} cm  peak {:.1} V at {:.1} cm  cycle {:.1}±{:.1} ms  delay ≤{:.1} ms  {:.0}/{:.0} mA{}",
             spec.name,
             spec.id,
@@ -264,7 +281,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     let (rows, range) = measurements(args.csv.as_ref(), args.model, args.adc, args.reading)?;
     let fits = fit::fit_all(&rows, range)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "fits": fits }))?);
+        outln!("{}", serde_json::to_string_pretty(&serde_json::json!({ "fits": fits }))?);
         return Ok(());
     }
     for f in &fits {
@@ -278,8 +295,8 @@ fn fit(args: &FitArgs) -> Result<()> {
                 f.coefficients[2], f.coefficients[0], f.coefficients[1]
             ),
         };
-        println!("{:?}: {formula}", f.method);
-        println!("  {} points, RMS {:.3} cm, max {:.3} cm", f.n_points, f.rms_cm, f.max_abs_cm);
+        outln!("{:?}: {formula}", f.method);
+        outln!("  {} points, RMS {:.3} cm, max {:.3} cm", f.n_points, f.rms_cm, f.max_abs_cm);
     }
     Ok(())
 }
@@ -317,7 +334,7 @@ fn train(args: &TrainArgs) -> Result<()> {
         emr_host::plot::plot_training(dir, &outcome.evaluation)
             .with_context(|| format!("plotting into {}", dir.display()))?;
     }
-    println!(
+    outln!(
         "{} {}: {} of {} codes exact, max {:.3} cm, RMS {:.3} cm, {} weight bytes, {:.2} s",
         report.model,
         report.net,
@@ -348,82 +365,6 @@ fn eeprom(args: &EepromArgs) -> Result<()> {
     Ok(())
 }
 
-fn connect(connect: &ConnectArgs, sim: &SimArgs) -> Result<Scanner<Box<dyn Transport>>> {
-    let endpoint = match (&connect.port, connect.sim) {
-        (Some(port), _) => Endpoint::Serial(port.clone()),
-        (None, true) => Endpoint::Avr { mcu: sim.mcu.clone(), firmware: sim.firmware.clone() },
-        (None, false) => bail!("say where the module is: --port PORT or --sim"),
-    };
-    let mut scanner = Scanner::new(client::open(&endpoint)?);
-    if connect.sim {
-        // The simulated module starts with the program: wait for its readiness event.
-        scanner.wait_ready(std::time::Duration::from_millis(500))?;
-    }
-    Ok(scanner)
-}
-
-fn status(args: &StatusArgs) -> Result<()> {
-    let mut scanner = connect(&args.connect, &args.sim)?;
-    let status = scanner.status()?;
-    let version = status.firmware_version.map(|v| v.to_string()).join(".");
-    let resets: Vec<&str> = [
-        (ResetCause::POWER_ON, "power-on"),
-        (ResetCause::EXTERNAL, "external"),
-        (ResetCause::BROWN_OUT, "brown-out"),
-        (ResetCause::WATCHDOG, "watchdog"),
-    ]
-    .into_iter()
-    .filter(|(flag, _)| status.reset_cause.contains(*flag))
-    .map(|(_, name)| name)
-    .collect();
-    let flags: Vec<&str> = [
-        (StatusFlags::EEPROM_PRESENT, "eeprom-present"),
-        (StatusFlags::EEPROM_UNLOCKED, "eeprom-unlocked"),
-        (StatusFlags::OPTIONS_LOADED, "options-loaded"),
-        (StatusFlags::FAULT_LATCHED, "fault-latched"),
-        (StatusFlags::SCAN_AVAILABLE, "scan-available"),
-        (StatusFlags::EEPROM_WRITE_PROTECTED, "eeprom-write-protected"),
-    ]
-    .into_iter()
-    .filter(|(flag, _)| status.flags.contains(*flag))
-    .map(|(_, name)| name)
-    .collect();
-    let slots: Vec<String> = status.slots.iter().map(|s| format!("{s:?}")).collect();
-    if args.json {
-        let value = serde_json::json!({
-            "protocol_version": status.protocol_version,
-            "firmware_version": version,
-            "mcu": status.mcu.name(),
-            "state": status.state.name(),
-            "reset_cause": resets,
-            "flags": flags,
-            "uptime_ms": status.uptime_ms,
-            "last_error": status.last_error,
-            "slots": slots,
-        });
-        println!("{}", serde_json::to_string_pretty(&value)?);
-    } else {
-        println!(
-            "firmware {version} on {} (protocol {})",
-            status.mcu.name(),
-            status.protocol_version
-        );
-        println!("state    {}", status.state.name());
-        println!("uptime   {} ms, last reset: {}", status.uptime_ms, resets.join(", "));
-        println!(
-            "flags    {}",
-            if flags.is_empty() { "none".to_string() } else { flags.join(", ") }
-        );
-        let valid = status.slots.iter().filter(|s| s.is_valid()).count();
-        println!("images   {valid} of 32 inputs have a valid network image");
-        if status.last_error != 0 {
-            let name = emr_proto::ErrorCode::from_byte(status.last_error).map_or("?", |c| c.name());
-            println!("last error sent: {} ({name})", status.last_error);
-        }
-    }
-    Ok(())
-}
-
 fn map(args: &MapArgs) -> Result<()> {
     use emr_host::mapping::{MapperParams, carmen, run};
     let mut scans = carmen::read_file(&args.carmen)
@@ -435,10 +376,10 @@ fn map(args: &MapArgs) -> Result<()> {
     outcome.write_outputs(&args.out)?;
     let report = &outcome.report;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(report)?);
+        outln!("{}", serde_json::to_string_pretty(report)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "{} scans ({} matched) in {:.2} s, map in {}",
         report.scans,
         report.matched_scans,
@@ -446,7 +387,7 @@ fn map(args: &MapArgs) -> Result<()> {
         args.out.display()
     );
     if let (Some(odometry), Some(corrected)) = (&report.odometry_errors, &report.corrected_errors) {
-        println!(
+        outln!(
             "mean position error: odometry {:.3} m, corrected {:.3} m; heading {:.2}° / {:.2}°",
             odometry.mean_pos_error_m,
             corrected.mean_pos_error_m,

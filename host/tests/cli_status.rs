@@ -10,7 +10,7 @@ fn emr(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn status_sim_should_print_the_firmware_version_and_state() {
-    let output = emr(&["status", "--sim", "--json"]);
+    let output = emr(&["status", "--sim", "--backend", "avr", "--json"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(json["firmware_version"], "0.1.0");
@@ -19,7 +19,7 @@ fn status_sim_should_print_the_firmware_version_and_state() {
     assert_eq!(json["protocol_version"], emr_proto::PROTOCOL_VERSION);
     assert_eq!(json["reset_cause"], serde_json::json!(["power-on"]));
 
-    let output = emr(&["status", "--sim", "--mcu", "atmega16"]);
+    let output = emr(&["status", "--sim", "--backend", "bare", "--mcu", "atmega16"]);
     let text = String::from_utf8(output.stdout).unwrap();
     assert!(text.contains("firmware 0.1.0 on atmega16"), "{text}");
     assert!(text.contains("state    ready"), "{text}");
@@ -28,17 +28,17 @@ fn status_sim_should_print_the_firmware_version_and_state() {
 #[test]
 fn status_should_name_a_missing_port() {
     let output = emr(&["status", "--port", "/dev/does-not-exist"]);
-    assert!(!output.status.success());
+    assert_eq!(output.status.code(), Some(3), "a link failure");
     let text = String::from_utf8(output.stderr).unwrap();
     assert!(text.contains("/dev/does-not-exist"), "{text}");
 }
 
 #[test]
 fn status_should_refuse_an_unknown_mcu_and_a_missing_elf() {
-    let output = emr(&["status", "--sim", "--mcu", "atmega8535"]);
+    let output = emr(&["status", "--sim", "--backend", "bare", "--mcu", "atmega8535"]);
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("unknown MCU"));
-    let output = emr(&["status", "--sim", "--firmware", "/nonexistent.elf"]);
+    let output = emr(&["status", "--sim", "--backend", "avr", "--firmware", "/nonexistent.elf"]);
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("/nonexistent.elf"));
 }

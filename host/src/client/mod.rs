@@ -9,9 +9,14 @@
 //! Transports: [`serial::SerialTransport`] (a UART, e.g. `/dev/ttyUSB0`) and, with the `avr`
 //! feature, `sim::SimTransport` (the firmware running in simavr).
 
+#[cfg(target_os = "linux")]
+pub mod i2c;
+pub mod ops;
 pub mod serial;
 #[cfg(feature = "avr")]
 pub mod sim;
+
+pub use ops::{Cell, LocalGrid, LocalScan};
 
 use std::time::Duration;
 
@@ -37,6 +42,16 @@ pub trait Transport {
     /// # Errors
     /// [`TransportError`] when the link fails.
     fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
+
+    /// Ends the session: flushes what the link holds and saves what must survive it (a
+    /// simulated module's EEPROM, for one). Dropping a transport without closing it loses
+    /// nothing a real module holds.
+    ///
+    /// # Errors
+    /// [`TransportError`] when the flush or the save fails.
+    fn close(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -47,6 +62,10 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         (**self).receive_frame(timeout)
     }
+
+    fn close(&mut self) -> Result<(), TransportError> {
+        (**self).close()
+    }
 }
 
 /// Where the module is.
@@ -54,6 +73,13 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
 pub enum Endpoint {
     /// A serial port (`/dev/ttyUSB0`, `COM3`).
     Serial(String),
+    /// The module as an I²C slave: `/dev/i2c-BUS`, 7-bit address (Linux).
+    I2c {
+        /// Bus number.
+        bus: u32,
+        /// 7-bit address.
+        address: u8,
+    },
     /// The firmware ELF for `mcu` in simavr (`emr-avrsim`; needs the `avr` feature).
     Avr {
         /// simavr's MCU name: `atmega328p`, `atmega16` or `atmega32`.
@@ -61,6 +87,26 @@ pub enum Endpoint {
         /// The ELF; the one `cargo xtask firmware` builds when `None`.
         firmware: Option<std::path::PathBuf>,
     },
+}
+
+/// Parses `BUS:ADDR` (`1:0x2a`, `1:42`): the bus number of `/dev/i2c-BUS` and the 7-bit address,
+/// which must not be a reserved one (`0000xxx`, `1111xxx`; seed Table 8).
+///
+/// # Errors
+/// A message naming what is wrong.
+pub fn parse_target(text: &str) -> Result<(u32, u8), String> {
+    let (bus, address) =
+        text.split_once(':').ok_or_else(|| format!("`{text}`: expected BUS:ADDR, e.g. 1:0x2a"))?;
+    let bus: u32 = bus.parse().map_err(|_| format!("`{bus}` is not a bus number"))?;
+    let address = match address.strip_prefix("0x").or_else(|| address.strip_prefix("0X")) {
+        Some(hex) => u8::from_str_radix(hex, 16),
+        None => address.parse(),
+    }
+    .map_err(|_| format!("`{address}` is not an address"))?;
+    if !(0x08..=0x77).contains(&address) {
+        return Err(format!("address {address:#04x} is reserved or not 7-bit (use 0x08 … 0x77)"));
+    }
+    Ok((bus, address))
 }
 
 /// Opens the transport to `endpoint`.
@@ -71,6 +117,13 @@ pub enum Endpoint {
 pub fn open(endpoint: &Endpoint) -> Result<Box<dyn Transport>, TransportError> {
     match endpoint {
         Endpoint::Serial(port) => Ok(Box::new(serial::SerialTransport::open(port)?)),
+        #[cfg(target_os = "linux")]
+        Endpoint::I2c { bus, address } => Ok(Box::new(i2c::I2cTransport::open(*bus, *address)?)),
+        #[cfg(not(target_os = "linux"))]
+        Endpoint::I2c { .. } => Err(TransportError::Serial {
+            port: "i2c".into(),
+            message: "I²C needs Linux's i2c-dev".into(),
+        }),
         #[cfg(feature = "avr")]
         Endpoint::Avr { mcu, firmware } => {
             let mcu = emr_avrsim::Mcu::from_name(mcu).ok_or_else(|| {
@@ -218,7 +271,7 @@ impl FrameCollector {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Scanner<T: Transport> {
-    transport: T,
+    pub(crate) transport: T,
     seq: u8,
     timeout: Duration,
     attempts: u32,
@@ -251,6 +304,14 @@ impl<T: Transport> Scanner<T> {
     pub fn with_attempts(mut self, attempts: u32) -> Self {
         self.attempts = attempts.max(1);
         self
+    }
+
+    /// Ends the session ([`Transport::close`]).
+    ///
+    /// # Errors
+    /// As [`Transport::close`].
+    pub fn close(mut self) -> Result<(), ClientError> {
+        Ok(self.transport.close()?)
     }
 
     /// The transport.
@@ -298,7 +359,7 @@ impl<T: Transport> Scanner<T> {
         }
     }
 
-    fn note_event(&mut self, frame: &[u8]) -> bool {
+    pub(crate) fn note_event(&mut self, frame: &[u8]) -> bool {
         match ResponseFrame::parse(frame) {
             Ok(ResponseFrame {
                 seq: EVENT_SEQ,
@@ -470,7 +531,7 @@ impl<T: Transport> Scanner<T> {
     }
 }
 
-fn unexpected(opcode: char, response: &Response<'_>) -> ClientError {
+pub(crate) fn unexpected(opcode: char, response: &Response<'_>) -> ClientError {
     ClientError::Unexpected { opcode, what: format!("{response:?}") }
 }
 

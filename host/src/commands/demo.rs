@@ -1,0 +1,151 @@
+//! `emr demo`: the whole job on the simulated module ([`emr_host::demo`]).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use emr_host::demo::{self, DemoOptions};
+use emr_proto::ScanMode;
+
+use super::{SimBackend, usage};
+use crate::commands::module::Mode;
+use crate::output::outln;
+
+/// Arguments of `emr demo`.
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// Room file (default: the built-in room; `docs/rooms.md`).
+    #[arg(long)]
+    room: Option<PathBuf>,
+    /// What runs the module: its code built for this computer, or the firmware in simavr.
+    #[arg(long, value_enum, default_value = "native")]
+    backend: SimBackend,
+    /// Firmware ELF of the avr backend (default: the one `cargo xtask firmware` builds).
+    #[arg(long)]
+    firmware: Option<PathBuf>,
+    /// The robot's pose: X,Y,YAW (metres, metres, degrees counter-clockwise from east).
+    #[arg(long, allow_hyphen_values = true)]
+    pose: Option<String>,
+    /// Where to write map.png, map.pgm, map.yaml, ranges.csv and summary.json.
+    #[arg(long, default_value = "demo-out")]
+    out: PathBuf,
+    /// Scanned range, degrees.
+    #[arg(long, default_value_t = 360.0)]
+    range: f64,
+    /// Segment between measurements, degrees.
+    #[arg(long, default_value_t = 1.8)]
+    step: f64,
+    /// Map cell, centimetres.
+    #[arg(long, default_value_t = 5.0)]
+    cell: f64,
+    /// Samples per angle (their median is reported).
+    #[arg(long, default_value_t = 3)]
+    samples: u8,
+    /// How the head moves.
+    #[arg(long, value_enum, default_value = "step")]
+    mode: Mode,
+    /// Seed of the simulated noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Use this network image for the head sensor instead of training one.
+    #[arg(long)]
+    image: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `emr demo`.
+///
+/// # Errors
+/// Bad options; any step's failure.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    let sim_args = super::SimArgs::for_demo(
+        args.backend,
+        args.firmware.clone(),
+        args.room.clone(),
+        args.pose.as_deref(),
+        args.seed,
+    )?;
+    let mut options = DemoOptions { sim: sim_args.config()?, ..DemoOptions::default() };
+    if !(args.range > 0.0 && args.range <= 360.0) {
+        usage!("--range {}: expected degrees above 0, at most 360", args.range);
+    }
+    if !(args.step > 0.0 && args.step <= args.range) {
+        usage!("--step {}: expected degrees above 0, at most the range", args.step);
+    }
+    if !(args.cell.is_finite() && args.cell >= 0.5 && args.cell <= 100.0) {
+        usage!("--cell {}: expected 0.5 … 100 cm", args.cell);
+    }
+    if !(1..=emr_proto::ScanConfig::MAX_SAMPLES).contains(&args.samples) {
+        usage!("--samples {}: expected 1 … {}", args.samples, emr_proto::ScanConfig::MAX_SAMPLES);
+    }
+    options.range_cdeg = (args.range * 100.0).round() as u16;
+    options.step_cdeg = ((args.step * 100.0).round() as u16).max(1);
+    // Centred on straight ahead; a full turn starts behind.
+    options.start_cdeg = -((f64::from(options.range_cdeg) / 2.0).round() as i16);
+    options.cell_mm = (args.cell * 10.0).round() as u16;
+    options.samples = args.samples;
+    options.mode = match args.mode {
+        Mode::Step => ScanMode::StepAndMeasure,
+        Mode::Continuous => ScanMode::Continuous,
+    };
+    if let Some(path) = &args.image {
+        let image = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        emr_eeprom::NetworkImage::new_checked(&image[..])
+            .map_err(|e| anyhow::anyhow!("{}: not a valid network image: {e}", path.display()))?;
+        options.images.push((1, image));
+    }
+
+    let bar = crate::progress::bar(!args.json, "starting");
+    let outcome = demo::run(&options, &mut |stage, fraction| {
+        bar.set_message(stage);
+        bar.set_position((fraction * 100.0) as u64);
+    });
+    bar.finish_and_clear();
+    let outcome = outcome?;
+    outcome.write(&args.out)?;
+    let s = &outcome.summary;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(s)?);
+        return Ok(());
+    }
+    let mm = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1} mm"));
+    let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.1} %", v * 100.0));
+    outln!(
+        "{} backend, room `{}`: {} samples over {}° in {:.2} s simulated (the seed's formula: {:.2} s), {:.2} J",
+        s.backend,
+        s.room,
+        s.points,
+        s.range_deg,
+        s.scan_time_s,
+        s.seed_formula_s,
+        s.energy_j
+    );
+    outln!(
+        "range error: median {} within 80 cm ({} samples), max {}; median {} over the rated range",
+        mm(s.median_range_error_mm_within_80cm),
+        s.points_within_80cm,
+        mm(s.max_range_error_mm_within_80cm),
+        mm(s.median_range_error_mm)
+    );
+    outln!(
+        "map: {} occupied cells, precision {}, recall {} of {} visible wall cells (±{} cell)",
+        s.occupied_cells,
+        pct(s.wall_cell_precision),
+        pct(s.wall_cell_recall),
+        s.visible_wall_cells,
+        s.tolerance_cells
+    );
+    if s.slips > 0 {
+        outln!(
+            "the head's motor lost {:.1} steps ({} slips): the map is turned by them",
+            s.lost_steps,
+            s.slips
+        );
+    }
+    outln!(
+        "wrote map.png, map.pgm, map.yaml, ranges.csv, summary.json into {}",
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,264 @@
+//! The subcommands of `emr` that need more than a few lines, and what they share: reaching the
+//! module (`--port`, `--i2c`, `--sim`), the exit codes.
+
+pub mod demo;
+pub mod module;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::ValueEnum;
+use emr_host::client::{self, ClientError, Endpoint, Scanner, Transport, TransportError};
+use emr_host::mapping::pose::{Pose, pose};
+use emr_host::room::Room;
+use emr_host::sim::{Backend, SimConfig, SimModule};
+
+/// A mistake in the command line that clap cannot see (a value out of range, options that do
+/// not go together): exit code 2, like clap's own.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// Returns a [`UsageError`] from the enclosing function.
+macro_rules! usage {
+    ($($arg:tt)*) => {
+        return Err($crate::commands::UsageError(format!($($arg)*)).into())
+    };
+}
+pub(crate) use usage;
+
+/// The process's exit code for `error` (`docs/host.md`, "Exit codes"): 2 a usage mistake,
+/// 3 the link failed, 4 the module did not answer, 5 the module refused, 1 anything else.
+pub fn exit_code(error: &anyhow::Error) -> u8 {
+    for cause in error.chain() {
+        if cause.is::<UsageError>() {
+            return 2;
+        }
+        if cause.is::<TransportError>() {
+            return 3;
+        }
+        if let Some(client) = cause.downcast_ref::<ClientError>() {
+            return match client {
+                ClientError::Transport(_) => 3,
+                ClientError::Timeout { .. } => 4,
+                ClientError::Refused { .. } => 5,
+                ClientError::Unexpected { .. } => 1,
+            };
+        }
+    }
+    1
+}
+
+/// How to reach the module: exactly one of `--port`, `--i2c` and `--sim`.
+#[derive(clap::Args, Clone)]
+#[group(required = true, multiple = false)]
+pub struct ConnectArgs {
+    /// Serial port of a real module (e.g. /dev/ttyUSB0).
+    #[arg(long)]
+    port: Option<String>,
+    /// The module as an I²C slave: BUS:ADDR (e.g. 1:0x2a for /dev/i2c-1, address 0x2a).
+    #[arg(long)]
+    i2c: Option<String>,
+    /// The simulated module (see the --backend, --room, --sim-eeprom options).
+    #[arg(long)]
+    sim: bool,
+}
+
+/// What runs the simulated module.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SimBackend {
+    /// The module's code compiled for this computer, on the board model.
+    Native,
+    /// The ATmega328P firmware ELF in simavr, on the board model.
+    Avr,
+    /// The firmware ELF for --mcu in simavr with only an EEPROM: no room, no sensors.
+    Bare,
+}
+
+/// Options of the simulated module.
+#[derive(clap::Args, Clone)]
+pub struct SimArgs {
+    /// What runs the simulated module.
+    #[arg(long, value_enum, default_value = "native")]
+    backend: SimBackend,
+    /// MCU of the firmware of `--backend bare`: atmega328p, atmega16 or atmega32.
+    #[arg(long, default_value = "atmega328p")]
+    mcu: String,
+    /// Firmware ELF (default: the one `cargo xtask firmware` builds).
+    #[arg(long)]
+    firmware: Option<PathBuf>,
+    /// Room file of the board model (default: the built-in room; `docs/rooms.md`).
+    #[arg(long)]
+    room: Option<PathBuf>,
+    /// The robot's pose in the room: X,Y,YAW (metres, metres, degrees counter-clockwise).
+    #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
+    pose: Option<Pose>,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The simulated EEPROM: read from this file at the start (if it exists), written back at
+    /// the end, so that uploads survive from one command to the next.
+    #[arg(long)]
+    sim_eeprom: Option<PathBuf>,
+}
+
+/// Parses `X,Y,YAW` (metres, metres, degrees).
+fn parse_pose(text: &str) -> Result<Pose, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y, yaw] = parts[..] else {
+        return Err(format!("`{text}`: expected X,Y,YAW, e.g. 1.5,1.25,0"));
+    };
+    let number = |part: &str, what: &str| {
+        part.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("`{part}` is not a {what}"))
+    };
+    Ok(pose(number(x, "position")?, number(y, "position")?, number(yaw, "heading")?.to_radians()))
+}
+
+impl SimArgs {
+    /// The options `emr demo` takes, as the module commands' `--sim` options.
+    ///
+    /// # Errors
+    /// A pose that does not parse.
+    pub fn for_demo(
+        backend: SimBackend,
+        firmware: Option<PathBuf>,
+        room: Option<PathBuf>,
+        pose: Option<&str>,
+        seed: u64,
+    ) -> Result<Self> {
+        if backend == SimBackend::Bare {
+            usage!("--backend bare has no room to scan: use native or avr");
+        }
+        let pose = match pose {
+            Some(text) => Some(parse_pose(text).map_err(UsageError)?),
+            None => None,
+        };
+        Ok(Self { backend, mcu: "atmega328p".into(), firmware, room, pose, seed, sim_eeprom: None })
+    }
+
+    /// The board model's configuration these options describe.
+    ///
+    /// # Errors
+    /// An unreadable room or EEPROM file; options that do not go together.
+    pub fn config(&self) -> Result<SimConfig> {
+        let mut config = SimConfig::default();
+        if let Some(path) = &self.room {
+            config.room =
+                Room::from_file(path).with_context(|| format!("room {}", path.display()))?;
+        }
+        if let Some(pose) = self.pose {
+            if !config.room.is_free(pose.translation.vector.into()) {
+                usage!(
+                    "--pose {:.3},{:.3}: the robot would stand inside a wall or box of room `{}`",
+                    pose.translation.x,
+                    pose.translation.y,
+                    config.room.name()
+                );
+            }
+            config.pose = pose;
+        }
+        config.seed = self.seed;
+        if let Some(path) = &self.sim_eeprom {
+            config.eeprom = read_eeprom_file(path)?;
+        }
+        config.backend = match self.backend {
+            SimBackend::Native => Backend::Native,
+            SimBackend::Avr | SimBackend::Bare => Backend::Avr { firmware: self.firmware.clone() },
+        };
+        if self.backend != SimBackend::Bare && self.mcu != "atmega328p" {
+            usage!(
+                "--mcu {}: the board model is wired to an ATmega328P; use --backend bare for other MCUs",
+                self.mcu
+            );
+        }
+        Ok(config)
+    }
+}
+
+/// The contents of a simulated EEPROM file; `None` when there is no file yet.
+fn read_eeprom_file(path: &Path) -> Result<Option<Vec<u8>>> {
+    match std::fs::read(path) {
+        Ok(bytes) if bytes.len() <= usize::from(emr_eeprom::layout::CAPACITY_BYTES) => {
+            Ok(Some(bytes))
+        }
+        Ok(bytes) => usage!(
+            "{}: {} bytes is more than the 24C256's {} bytes",
+            path.display(),
+            bytes.len(),
+            emr_eeprom::layout::CAPACITY_BYTES
+        ),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(error) => Err(error).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
+/// A simulated module whose EEPROM is saved into a file when the session closes.
+struct PersistentSim {
+    module: SimModule,
+    path: PathBuf,
+}
+
+impl Transport for PersistentSim {
+    fn send_frame(&mut self, raw: &[u8]) -> Result<(), TransportError> {
+        self.module.send_frame(raw)
+    }
+
+    fn receive_frame(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        self.module.receive_frame(timeout)
+    }
+
+    fn close(&mut self) -> Result<(), TransportError> {
+        // Let a write the module has acknowledged finish its EEPROM cycle first.
+        self.module.run_for(Duration::from_millis(10))?;
+        let bytes = self.module.eeprom_contents();
+        // Write beside, then rename: an interrupted save leaves the old file whole.
+        let temporary = self.path.with_extension("partial");
+        std::fs::write(&temporary, bytes)?;
+        std::fs::rename(&temporary, &self.path)?;
+        Ok(())
+    }
+}
+
+/// Connection and output options every module subcommand takes.
+#[derive(clap::Args, Clone)]
+pub struct Common {
+    #[command(flatten)]
+    connect: ConnectArgs,
+    #[command(flatten)]
+    sim: SimArgs,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Opens the module the options name. Close the session with [`Scanner::close`] so that a
+/// simulated EEPROM is saved.
+///
+/// # Errors
+/// When the port, bus or simulator cannot be opened, or a simulated module does not start.
+pub fn connect(common: &Common) -> Result<Scanner<Box<dyn Transport>>> {
+    let connect = &common.connect;
+    let transport: Box<dyn Transport> = if let Some(port) = &connect.port {
+        client::open(&Endpoint::Serial(port.clone()))?
+    } else if let Some(target) = &connect.i2c {
+        let (bus, address) = client::parse_target(target).map_err(UsageError)?;
+        client::open(&Endpoint::I2c { bus, address })?
+    } else if common.sim.backend == SimBackend::Bare {
+        let endpoint =
+            Endpoint::Avr { mcu: common.sim.mcu.clone(), firmware: common.sim.firmware.clone() };
+        let mut scanner = Scanner::new(client::open(&endpoint)?);
+        scanner.wait_ready(Duration::from_millis(2000))?;
+        return Ok(scanner);
+    } else {
+        let module = SimModule::new(common.sim.config()?).map_err(TransportError::from)?;
+        match &common.sim.sim_eeprom {
+            Some(path) => Box::new(PersistentSim { module, path: path.clone() }),
+            None => Box::new(module),
+        }
+    };
+    Ok(Scanner::new(transport))
+}

@@ -1,0 +1,639 @@
+//! The main job on the simulated module, end to end: train a network for every mounted
+//! sensor, upload them through the protocol, scan the room, fetch the ranges and the map, and
+//! score both against the room's ground truth.
+//!
+//! Everything goes through [`crate::client::Scanner`] exactly as with a real module on a
+//! serial port; only the scoring looks at the board model's truth. `emr demo` is a thin shell
+//! over [`run`] and [`DemoOutcome::write`].
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use emr_proto::{GridKind, Quality, RangeSample, ScanConfig, ScanMode, SensorId};
+use nalgebra::{Point2, Vector2};
+use serde::Serialize;
+
+use crate::adc::AdcKind;
+use crate::client::{Cell, ClientError, LocalGrid, LocalScan, Scanner};
+use crate::room::{Room, distance_to_segment};
+use crate::sensor::{SensorModel, Transfer};
+use crate::sim::{Mount, SimConfig, SimError, SimModule};
+use crate::trainer::{self, TrainOptions};
+use crate::training::TrainingSet;
+
+/// What [`run`] does.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// The simulated module: backend, room, pose, sensors, limits.
+    pub sim: SimConfig,
+    /// Scanned range Δφ, 0.01°.
+    pub range_cdeg: u16,
+    /// Segment Δε, 0.01°.
+    pub step_cdeg: u16,
+    /// First angle, 0.01°.
+    pub start_cdeg: i16,
+    /// Map cell, mm.
+    pub cell_mm: u16,
+    /// Samples per angle.
+    pub samples: u8,
+    /// How the head moves.
+    pub mode: ScanMode,
+    /// Network images to upload instead of training, by sensor input.
+    pub images: Vec<(u8, Vec<u8>)>,
+    /// The seed of the training runs.
+    pub train_seed: u64,
+}
+
+impl Default for DemoOptions {
+    /// The built-in room from its default pose; a full turn in 1.8° segments, three samples per
+    /// angle, 5 cm cells, step-and-measure.
+    fn default() -> Self {
+        Self {
+            sim: SimConfig::default(),
+            range_cdeg: 36_000,
+            step_cdeg: 180,
+            start_cdeg: -18_000,
+            cell_mm: 50,
+            samples: 3,
+            mode: ScanMode::StepAndMeasure,
+            images: Vec::new(),
+            train_seed: 2005,
+        }
+    }
+}
+
+/// What can stop the demo.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The simulated module did not start.
+    #[error("simulated module: {0}")]
+    Sim(#[from] SimError),
+    /// A request failed.
+    #[error(transparent)]
+    Client(#[from] ClientError),
+    /// A network could not be trained.
+    #[error("training the network of input {input} ({model}): {message}")]
+    Training {
+        /// The sensor input.
+        input: u8,
+        /// Its sensor model.
+        model: &'static str,
+        /// What went wrong.
+        message: String,
+    },
+    /// The configuration has no head sensor, or one the module cannot convert.
+    #[error("{0}")]
+    Config(String),
+    /// Writing the outputs failed.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// One network the demo put on the module.
+#[derive(Debug, Clone, Serialize)]
+pub struct NetworkSummary {
+    /// Sensor inputs it serves.
+    pub inputs: Vec<u8>,
+    /// The sensor model.
+    pub model: String,
+    /// The ADC it reads.
+    pub adc: String,
+    /// Its EEPROM bank.
+    pub bank: u8,
+    /// Image bytes.
+    pub bytes: usize,
+    /// Largest error over the rated range, cm (`None` for an image given ready-made).
+    pub max_abs_cm: Option<f64>,
+    /// RMS error over the rated range, cm.
+    pub rms_cm: Option<f64>,
+}
+
+/// The numbers of a demo run (`summary.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// `native` or `avr`.
+    pub backend: String,
+    /// The room's name.
+    pub room: String,
+    /// The robot's pose: x, y (m), yaw (degrees counter-clockwise from east).
+    pub pose: [f64; 3],
+    /// `step` or `continuous`.
+    pub mode: &'static str,
+    /// Δφ, degrees.
+    pub range_deg: f64,
+    /// Δε, degrees.
+    pub step_deg: f64,
+    /// Map cell, cm.
+    pub cell_cm: f64,
+    /// Samples in the scan.
+    pub points: usize,
+    /// Samples with a distance.
+    pub returns: usize,
+    /// The module's acquisition time, simulated seconds.
+    pub scan_time_s: f64,
+    /// The module's estimate before it started.
+    pub estimate_s: f64,
+    /// The seed's formula for the same scan, `Δφ·(0.06/Δε + 0.0425)`.
+    pub seed_formula_s: f64,
+    /// Energy the board drew during the scan (start request to the end), joules.
+    pub energy_j: f64,
+    /// The scan's energy by consumer, joules.
+    pub energy: EnergySplit,
+    /// Energy of the whole session (power-on, upload, scan, fetch), joules.
+    pub session_energy_j: f64,
+    /// The session's simulated length, seconds.
+    pub session_s: f64,
+    /// Samples whose true range is within 80 cm.
+    pub points_within_80cm: usize,
+    /// Median |measured − true| over those, mm (`None` without any).
+    pub median_range_error_mm_within_80cm: Option<f64>,
+    /// Largest |measured − true| over those, mm.
+    pub max_range_error_mm_within_80cm: Option<f64>,
+    /// Median |measured − true| over every sample with a distance whose truth is in the
+    /// sensor's rated range, mm.
+    pub median_range_error_mm: Option<f64>,
+    /// Occupied cells of the map.
+    pub occupied_cells: usize,
+    /// Cells of the room's surfaces that the head could see (fine ray casts over the scanned
+    /// range, within the sensor's rated range).
+    pub visible_wall_cells: usize,
+    /// Occupied cells within [`Summary::tolerance_cells`] of a true surface, as a fraction of
+    /// the occupied cells.
+    pub wall_cell_precision: Option<f64>,
+    /// Visible wall cells with an occupied cell within [`Summary::tolerance_cells`], as a
+    /// fraction of the visible wall cells.
+    pub wall_cell_recall: Option<f64>,
+    /// The tolerance of the two scores, cells.
+    pub tolerance_cells: u32,
+    /// Full steps the head's motor lost (the model's rotor behind the module's count).
+    pub lost_steps: f64,
+    /// Times the motor fell out of step.
+    pub slips: u32,
+    /// The networks put on the module.
+    pub networks: Vec<NetworkSummary>,
+    /// Host time of the whole run, seconds.
+    pub wall_clock_s: f64,
+}
+
+/// Energy by consumer, joules.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct EnergySplit {
+    /// The MCU.
+    pub mcu_j: f64,
+    /// The sensors.
+    pub sensors_j: f64,
+    /// The head's stepper.
+    pub head_motor_j: f64,
+    /// The second stepper.
+    pub second_motor_j: f64,
+    /// Seconds with a sensor powered.
+    pub sensor_on_s: f64,
+    /// Seconds the head's driver was enabled.
+    pub head_motor_enabled_s: f64,
+}
+
+impl EnergySplit {
+    fn between(before: &crate::sim::Energy, after: &crate::sim::Energy) -> Self {
+        Self {
+            mcu_j: after.mcu_j - before.mcu_j,
+            sensors_j: after.sensors_j - before.sensors_j,
+            head_motor_j: after.motors_j[0] - before.motors_j[0],
+            second_motor_j: after.motors_j[1] - before.motors_j[1],
+            sensor_on_s: after.sensor_on_s - before.sensor_on_s,
+            head_motor_enabled_s: after.motor_enabled_s[0] - before.motor_enabled_s[0],
+        }
+    }
+}
+
+/// A sample with its ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoredSample {
+    /// What the module sent.
+    pub sample: RangeSample,
+    /// The true range from the sensor's face along the beam at the sample's angle, mm, if a
+    /// surface is within 10 m.
+    pub true_mm: Option<f64>,
+}
+
+/// What [`run`] returns.
+#[derive(Debug, Clone)]
+pub struct DemoOutcome {
+    /// The scan as fetched.
+    pub scan: LocalScan,
+    /// Its samples with the truth.
+    pub scored: Vec<ScoredSample>,
+    /// The numbers.
+    pub summary: Summary,
+    /// The head sensor's maximum range, mm: the map's half width (`docs/scanning.md`).
+    pub max_range_mm: u16,
+    /// The true surface cells the head could see, as (column, row) of the map.
+    pub truth_cells: BTreeSet<(i64, i64)>,
+}
+
+/// Where the head sensor sits and looks, for the scoring.
+struct HeadRay {
+    room: Room,
+    /// The head's axis, world frame.
+    axis: Point2<f64>,
+    /// The robot's yaw, radians.
+    yaw: f64,
+    /// The sensor's face, metres from the axis.
+    radius_m: f64,
+}
+
+impl HeadRay {
+    fn new(config: &SimConfig) -> Self {
+        let axis = config.pose * Point2::new(config.head.axis_m[0], config.head.axis_m[1]);
+        Self {
+            room: config.room.clone(),
+            axis,
+            yaw: config.pose.rotation.angle(),
+            radius_m: config.head.sensor_radius_m,
+        }
+    }
+
+    /// The beam's origin and heading (REP 103) at head angle `angle_deg` (clockwise).
+    fn beam(&self, angle_deg: f64) -> (Point2<f64>, f64) {
+        let heading = self.yaw - angle_deg.to_radians();
+        (self.axis + Vector2::new(heading.cos(), heading.sin()) * self.radius_m, heading)
+    }
+
+    /// The true range at `angle_deg`, metres.
+    fn range_m(&self, angle_deg: f64) -> Option<f64> {
+        let (origin, heading) = self.beam(angle_deg);
+        self.room.cast(origin, heading, 10.0).map(|hit| hit.range_m)
+    }
+
+    /// The world point of map cell `(column, row)`'s centre.
+    fn cell_center(&self, column: i64, row: i64, cell_mm: u16, max_range_mm: u16) -> Point2<f64> {
+        let (cell, half) = (f64::from(cell_mm) / 1000.0, f64::from(max_range_mm) / 1000.0);
+        // Grid frame: x to the robot's right, y ahead; the robot frame: x ahead, y left.
+        let x_grid = (column as f64 + 0.5) * cell - half;
+        let y_grid = (row as f64 + 0.5) * cell - half;
+        let (sin, cos) = self.yaw.sin_cos();
+        let (ahead, left) = (y_grid, -x_grid);
+        self.axis + Vector2::new(cos * ahead - sin * left, sin * ahead + cos * left)
+    }
+
+    /// The map cell of a point `distance_m` from the axis at head angle `angle_deg`.
+    fn cell_of(angle_deg: f64, distance_m: f64, cell_mm: u16, max_range_mm: u16) -> (i64, i64) {
+        let (cell, half) = (f64::from(cell_mm) / 1000.0, f64::from(max_range_mm) / 1000.0);
+        let (sin, cos) = angle_deg.to_radians().sin_cos();
+        let x = distance_m * sin + half;
+        let y = distance_m * cos + half;
+        ((x / cell).floor() as i64, (y / cell).floor() as i64)
+    }
+}
+
+/// The ADC kind of sensor input `input` on this board (`emr_module::convert::adc_kind_of`).
+fn adc_of(input: u8) -> AdcKind {
+    if input <= 8 { AdcKind::Avr10Bit5V } else { AdcKind::Pcf8591_8Bit5V }
+}
+
+/// Runs the demo. `progress` hears the stage's name and its fraction done.
+///
+/// # Errors
+/// [`DemoError`]: the module does not start or refuses a request, or a network cannot be
+/// trained.
+pub fn run(
+    options: &DemoOptions,
+    progress: &mut dyn FnMut(&'static str, f64),
+) -> Result<DemoOutcome, DemoError> {
+    let begin = Instant::now();
+    let head = options
+        .sim
+        .sensors
+        .iter()
+        .find(|s| s.mount == Mount::Head)
+        .ok_or_else(|| DemoError::Config("the simulated board has no sensor on the head".into()))?
+        .clone();
+    let max_range_mm = emr_module::scan::max_range_mm(head.params.model.id());
+
+    // One network per sensor model and ADC, shared by the inputs that have both.
+    let mut groups: Vec<(SensorModel, AdcKind, Vec<u8>)> = Vec::new();
+    for mount in &options.sim.sensors {
+        let adc = adc_of(mount.input);
+        match groups.iter_mut().find(|(m, a, _)| *m == mount.params.model && *a == adc) {
+            Some(group) => group.2.push(mount.input),
+            None => groups.push((mount.params.model, adc, vec![mount.input])),
+        }
+    }
+    let mut networks = Vec::new();
+    let mut uploads: Vec<(Vec<u8>, Vec<u8>, NetworkSummary)> = Vec::new();
+    for (index, (model, adc, inputs)) in groups.iter().enumerate() {
+        progress("training", index as f64 / groups.len() as f64);
+        let given = options.images.iter().find(|(input, _)| inputs.contains(input));
+        let (image, max_abs_cm, rms_cm) = if let Some((_, image)) = given {
+            (image.clone(), None, None)
+        } else {
+            let set = TrainingSet::new(model, *adc);
+            let train = TrainOptions { seed: options.train_seed, ..TrainOptions::default() };
+            let outcome = trainer::train(emr_eeprom::NetKind::Scalar, &set, model.id(), &train)
+                .map_err(|e| DemoError::Training {
+                    input: inputs[0],
+                    model: model.name(),
+                    message: e.to_string(),
+                })?;
+            let image = outcome.network.image().map_err(|e| DemoError::Training {
+                input: inputs[0],
+                model: model.name(),
+                message: e.to_string(),
+            })?;
+            (image, Some(outcome.evaluation.max_abs_cm), Some(outcome.evaluation.rms_cm))
+        };
+        let summary = NetworkSummary {
+            inputs: inputs.clone(),
+            model: model.name().to_string(),
+            adc: adc.name().to_string(),
+            bank: 0,
+            bytes: image.len(),
+            max_abs_cm,
+            rms_cm,
+        };
+        uploads.push((image, inputs.clone(), summary));
+    }
+    progress("training", 1.0);
+
+    let sim = SimModule::new(options.sim.clone())?;
+    let mut scanner = Scanner::new(sim).with_timeout(Duration::from_secs(2));
+    scanner.wait_ready(Duration::from_secs(2))?;
+    for (index, (image, inputs, mut summary)) in uploads.into_iter().enumerate() {
+        progress("uploading", index as f64 / groups.len() as f64);
+        let sensors: Vec<SensorId> = inputs.iter().filter_map(|&n| SensorId::new(n)).collect();
+        summary.bank = scanner.upload_shared(&image, &sensors, false)?;
+        networks.push(summary);
+    }
+    progress("uploading", 1.0);
+
+    let config = ScanConfig {
+        range_cdeg: options.range_cdeg,
+        step_cdeg: options.step_cdeg,
+        start_cdeg: options.start_cdeg,
+        cell_mm: options.cell_mm,
+        samples: options.samples,
+        mode: options.mode,
+        grid: GridKind::Ternary,
+    };
+    scanner.set_scan_config(config)?;
+    let before = scanner.transport_mut().energy();
+    let scan = scanner.scan(GridKind::Ternary, |fraction| progress("scanning", fraction))?;
+    let after = scanner.transport_mut().energy();
+    let sim = scanner.transport_mut();
+    let stepper = sim.stepper(0);
+    // The module's count against the rotor: full steps (two half-steps each).
+    let lost_steps = stepper.map_or(0.0, |s| s.lost_half_steps() / 2.0);
+    let slips = stepper.map_or(0, |s| s.slips);
+    let session = sim.energy();
+
+    let ray = HeadRay::new(&options.sim);
+    let scored: Vec<ScoredSample> = scan
+        .samples
+        .iter()
+        .map(|&sample| ScoredSample {
+            sample,
+            true_mm: ray.range_m(f64::from(sample.angle_cdeg) / 100.0).map(|m| m * 1000.0),
+        })
+        .collect();
+    let (rated_min_cm, rated_max_cm) = head.params.model.rated_range_cm();
+    let answered = |s: &&ScoredSample| !s.sample.quality.contains(Quality::OUT_OF_RANGE);
+    let error = |s: &ScoredSample| s.true_mm.map(|t| (f64::from(s.sample.range_mm) - t).abs());
+    let near: Vec<f64> = scored
+        .iter()
+        .filter(|s| s.true_mm.is_some_and(|t| t <= 800.0 && t >= rated_min_cm * 10.0))
+        .filter(answered)
+        .filter_map(error)
+        .collect();
+    let rated: Vec<f64> = scored
+        .iter()
+        .filter(|s| s.true_mm.is_some_and(|t| t >= rated_min_cm * 10.0 && t <= rated_max_cm * 10.0))
+        .filter(answered)
+        .filter_map(error)
+        .collect();
+    let points_within_80cm = scored
+        .iter()
+        .filter(|s| s.true_mm.is_some_and(|t| t <= 800.0 && t >= rated_min_cm * 10.0))
+        .count();
+
+    let truth_cells = visible_wall_cells(
+        &ray,
+        &config,
+        max_range_mm,
+        (rated_min_cm / 100.0, rated_max_cm / 100.0),
+    );
+    let tolerance_cells = 1;
+    let (occupied, precision, recall) =
+        score_map(&scan.grid, &ray, max_range_mm, &truth_cells, tolerance_cells);
+
+    let pose = options.sim.pose;
+    let summary = Summary {
+        backend: match sim.backend() {
+            crate::sim::Backend::Native => "native".into(),
+            crate::sim::Backend::Avr { .. } => "avr".into(),
+        },
+        room: options.sim.room.name().to_string(),
+        pose: [pose.translation.x, pose.translation.y, pose.rotation.angle().to_degrees()],
+        mode: match config.mode {
+            ScanMode::StepAndMeasure => "step",
+            ScanMode::Continuous => "continuous",
+        },
+        range_deg: f64::from(config.range_cdeg) / 100.0,
+        step_deg: f64::from(config.step_cdeg) / 100.0,
+        cell_cm: f64::from(config.cell_mm) / 10.0,
+        points: scan.samples.len(),
+        returns: scored.iter().filter(answered).count(),
+        scan_time_s: f64::from(scan.scan_ms) / 1000.0,
+        estimate_s: f64::from(scan.started.estimate_ms) / 1000.0,
+        seed_formula_s: f64::from(scan.started.seed_formula_ms) / 1000.0,
+        energy_j: after.total_j() - before.total_j(),
+        energy: EnergySplit::between(&before, &after),
+        session_energy_j: session.total_j(),
+        session_s: session.elapsed_s,
+        points_within_80cm,
+        median_range_error_mm_within_80cm: median(&near),
+        max_range_error_mm_within_80cm: near.iter().copied().reduce(f64::max),
+        median_range_error_mm: median(&rated),
+        occupied_cells: occupied,
+        visible_wall_cells: truth_cells.len(),
+        wall_cell_precision: precision,
+        wall_cell_recall: recall,
+        tolerance_cells,
+        lost_steps,
+        slips,
+        networks,
+        wall_clock_s: begin.elapsed().as_secs_f64(),
+    };
+    Ok(DemoOutcome { scan, scored, summary, max_range_mm, truth_cells })
+}
+
+fn median(values: &[f64]) -> Option<f64> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    match sorted.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(sorted[n / 2]),
+        n => Some((sorted[n / 2 - 1] + sorted[n / 2]) / 2.0),
+    }
+}
+
+/// The map cells of the surfaces the head could see: rays every 0.1° across the scanned range,
+/// their hits within the sensor's rated range `(min, max)` metres.
+fn visible_wall_cells(
+    ray: &HeadRay,
+    config: &ScanConfig,
+    max_range_mm: u16,
+    (min_m, max_m): (f64, f64),
+) -> BTreeSet<(i64, i64)> {
+    let start = f64::from(config.start_cdeg) / 100.0;
+    let span = f64::from(config.range_cdeg) / 100.0;
+    let rays = (span * 10.0).round() as u32;
+    let mut cells = BTreeSet::new();
+    for k in 0..=rays {
+        let angle = start + span * f64::from(k) / f64::from(rays.max(1));
+        if let Some(range) = ray.range_m(angle).filter(|r| (min_m..=max_m).contains(r)) {
+            let cell = HeadRay::cell_of(angle, range + ray.radius_m, config.cell_mm, max_range_mm);
+            cells.insert(cell);
+        }
+    }
+    cells
+}
+
+/// (occupied cells, precision, recall) of `grid` against the truth.
+fn score_map(
+    grid: &LocalGrid,
+    ray: &HeadRay,
+    max_range_mm: u16,
+    truth: &BTreeSet<(i64, i64)>,
+    tolerance: u32,
+) -> (usize, Option<f64>, Option<f64>) {
+    let cell_m = f64::from(grid.cell_mm) / 1000.0;
+    let surfaces: Vec<(Point2<f64>, Point2<f64>)> =
+        ray.room.surfaces().map(|(_, a, b, _)| (a, b)).collect();
+    let reach = cell_m * (f64::from(tolerance) + std::f64::consts::FRAC_1_SQRT_2);
+    let mut occupied = BTreeSet::new();
+    let mut near_surface = 0;
+    for row in 0..grid.height {
+        for column in 0..grid.width {
+            if grid.cell(column, row) != Cell::Occupied {
+                continue;
+            }
+            occupied.insert((i64::from(column), i64::from(row)));
+            let center =
+                ray.cell_center(i64::from(column), i64::from(row), grid.cell_mm, max_range_mm);
+            if surfaces.iter().any(|&(a, b)| distance_to_segment(center, a, b) <= reach) {
+                near_surface += 1;
+            }
+        }
+    }
+    let t = i64::from(tolerance);
+    let found = truth
+        .iter()
+        .filter(|&&(x, y)| {
+            (-t..=t).any(|dx| (-t..=t).any(|dy| occupied.contains(&(x + dx, y + dy))))
+        })
+        .count();
+    let fraction = |part: usize, whole: usize| (whole > 0).then(|| part as f64 / whole as f64);
+    (occupied.len(), fraction(near_surface, occupied.len()), fraction(found, truth.len()))
+}
+
+impl DemoOutcome {
+    /// Writes `map.png`, `map.pgm` with `map.yaml`, `ranges.csv` and `summary.json` into
+    /// `dir` (created if needed).
+    ///
+    /// # Errors
+    /// [`DemoError::Io`] naming the file.
+    pub fn write(&self, dir: &Path) -> Result<(), DemoError> {
+        let io = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| DemoError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let grid = &self.scan.grid;
+        let pgm = dir.join("map.pgm");
+        std::fs::write(&pgm, grid.to_pgm()).map_err(io(&pgm))?;
+        let yaml = dir.join("map.yaml");
+        std::fs::write(&yaml, grid.map_yaml("map.pgm", self.max_range_mm)).map_err(io(&yaml))?;
+        let png = dir.join("map.png");
+        self.write_png(&png).map_err(io(&png))?;
+        let csv = dir.join("ranges.csv");
+        std::fs::write(&csv, self.ranges_csv()).map_err(io(&csv))?;
+        let json = dir.join("summary.json");
+        let text = serde_json::to_string_pretty(&self.summary).map_err(|e| io(&json)(e.into()))?;
+        std::fs::write(&json, text + "\n").map_err(io(&json))?;
+        Ok(())
+    }
+
+    /// `angle_deg,range_mm,quality,true_mm`: one line per sample; `quality` is the flags'
+    /// names joined by `|` (empty: a good distance), `true_mm` empty when nothing is in 10 m.
+    #[must_use]
+    pub fn ranges_csv(&self) -> String {
+        let mut out = String::from("angle_deg,range_mm,quality,true_mm\n");
+        for s in &self.scored {
+            let truth = s.true_mm.map(|t| format!("{t:.1}")).unwrap_or_default();
+            out.push_str(&format!(
+                "{:.2},{},{},{truth}\n",
+                f64::from(s.sample.angle_cdeg) / 100.0,
+                s.sample.range_mm,
+                quality_text(s.sample.quality)
+            ));
+        }
+        out
+    }
+
+    /// The map in colour: free white, occupied black, unknown grey, the true surfaces the head
+    /// could see red where the map missed them and dark red where it found them, the head blue.
+    fn write_png(&self, path: &Path) -> std::io::Result<()> {
+        let grid = &self.scan.grid;
+        let scale = (600 / u32::from(grid.width.max(1))).max(1);
+        let (w, h) = (u32::from(grid.width) * scale, u32::from(grid.height) * scale);
+        let origin = HeadRay::cell_of(0.0, 0.0, grid.cell_mm, self.max_range_mm);
+        let mut pixels = Vec::with_capacity((w * h * 3) as usize);
+        for py in 0..h {
+            for px in 0..w {
+                let (column, row) = (px / scale, u32::from(grid.height) - 1 - py / scale);
+                let key = (i64::from(column), i64::from(row));
+                let cell = grid.cell(column as u16, row as u16);
+                let truth = self.truth_cells.contains(&key);
+                let rgb = match (cell, truth) {
+                    _ if key == origin => [30, 90, 220],
+                    (Cell::Occupied, true) => [120, 0, 0],
+                    (Cell::Occupied, false) => [0, 0, 0],
+                    (_, true) => [230, 40, 40],
+                    (Cell::Free, false) => [255, 255, 255],
+                    (Cell::Unknown, false) => [190, 190, 190],
+                };
+                pixels.extend_from_slice(&rgb);
+            }
+        }
+        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+        let mut encoder = png::Encoder::new(file, w, h);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().map_err(std::io::Error::other)?;
+        writer.write_image_data(&pixels).map_err(std::io::Error::other)?;
+        writer.finish().map_err(std::io::Error::other)
+    }
+}
+
+/// The names of a sample's quality flags joined by `|`.
+#[must_use]
+pub fn quality_text(quality: Quality) -> String {
+    [
+        (Quality::OUT_OF_RANGE, "out-of-range"),
+        (Quality::NOISY, "noisy"),
+        (Quality::NO_IMAGE, "no-image"),
+        (Quality::WARMED_UP, "warmed-up"),
+        (Quality::FAULTY, "faulty"),
+    ]
+    .into_iter()
+    .filter(|(flag, _)| quality.contains(*flag))
+    .map(|(_, name)| name)
+    .collect::<Vec<_>>()
+    .join("|")
+}
