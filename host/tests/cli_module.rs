@@ -132,3 +132,100 @@ fn an_oversized_eeprom_file_should_be_refused_and_kept() {
     assert!(String::from_utf8_lossy(&output.stderr).contains("40000 bytes"));
     assert_eq!(std::fs::read(&chip).unwrap().len(), 40_000, "the file is left alone");
 }
+
+#[test]
+fn an_image_of_another_model_should_be_refused_with_5_and_the_old_one_kept() {
+    let dir = scratch("cli-other-model");
+    let chip = dir.join("chip.bin");
+    let chip_s = chip.to_str().unwrap();
+    let mut images = Vec::new();
+    for model in ["gp2y0a02yk0f", "gp2y0a21yk0f"] {
+        let image = dir.join(format!("{model}.img"));
+        let report = dir.join(format!("{model}.json"));
+        let output = emr(&[
+            "train",
+            "--model",
+            model,
+            "--out",
+            image.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        images.push(image);
+    }
+    let first = images[0].to_str().unwrap();
+    json(&emr(&["upload", first, "--sensor", "1", "--sim", "--sim-eeprom", chip_s, "--json"]));
+    let output = emr(&[
+        "upload",
+        images[1].to_str().unwrap(),
+        "--sensor",
+        "1",
+        "--sim",
+        "--sim-eeprom",
+        chip_s,
+    ]);
+    assert_eq!(output.status.code(), Some(5), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("refused"));
+    // The A02's network still converts the head's readings.
+    let verify = json(&emr(&["eeprom", "verify", "--sim", "--sim-eeprom", chip_s, "--json"]));
+    assert_eq!(verify["invalid"], 0);
+    let status = json(&emr(&["status", "--sim", "--sim-eeprom", chip_s, "--json"]));
+    assert_eq!(status["slots"][0], "ValidA");
+    // With --change-model the input takes the other model.
+    let upload = json(&emr(&[
+        "upload",
+        images[1].to_str().unwrap(),
+        "--sensor",
+        "1",
+        "--change-model",
+        "--sim",
+        "--sim-eeprom",
+        chip_s,
+        "--json",
+    ]));
+    assert_eq!(upload["bank"], 0);
+}
+
+#[cfg(unix)]
+#[test]
+fn a_port_without_a_module_should_time_out_with_4() {
+    // A pseudo terminal: the port opens, nobody answers.
+    let (_master, slave) = serialport::TTYPort::pair().unwrap();
+    let name = serialport::SerialPort::name(&slave).unwrap();
+    let output = emr(&["status", "--port", &name]);
+    assert_eq!(output.status.code(), Some(4), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("no response"));
+}
+
+#[test]
+fn every_input_should_get_a_diagnosis() {
+    let rows = json(&emr(&["sensors", "--sim", "--readings", "3", "--json"]));
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 32);
+    // The default board: the head (1) and the fixed sensors (2, 9) see walls; 7 and 8 have no
+    // converter on an ATmega328P's pins; the empty inputs read 0 V.
+    let diagnosis = |n: usize| rows[n - 1]["diagnosis"].as_str().unwrap().to_string();
+    assert_eq!(diagnosis(7), "absent");
+    assert_eq!(diagnosis(3), "stuck_low");
+    assert_eq!(rows[2]["description"], "near 0 V: broken cable or dead sensor");
+    for n in [1, 2, 9] {
+        assert!(["ok", "out_of_range"].contains(&diagnosis(n).as_str()), "{n}: {}", diagnosis(n));
+    }
+}
+
+#[test]
+fn a_scan_should_report_the_issue_fields_and_beat_the_seed_formula() {
+    let scan = json(&emr(&["scan", "--sim", "--mode", "continuous", "--json"]));
+    assert_eq!(scan["mode"], "continuous");
+    assert_eq!(scan["range_deg"], 180.0);
+    assert_eq!(scan["step_deg"], 1.8);
+    assert_eq!(scan["points"], 101);
+    let time = scan["scan_time_s"].as_f64().unwrap();
+    let seed = scan["seed_formula_s"].as_f64().unwrap();
+    assert!((seed - 13.65).abs() < 0.01, "{seed}");
+    assert!(time <= 4.5, "{time}");
+    let step = json(&emr(&["scan", "--sim", "--mode", "step", "--range", "90", "--json"]));
+    assert_eq!(step["points"], 51);
+    assert!(step["scan_time_s"].as_f64().unwrap() < step["seed_formula_s"].as_f64().unwrap() * 1.2);
+}

@@ -6,8 +6,29 @@
 //! (protocol §2.2) — when the response is damaged, refused for a bad CRC, or late. It never waits
 //! longer than its timeout per attempt.
 //!
-//! Transports: [`serial::SerialTransport`] (a UART, e.g. `/dev/ttyUSB0`) and, with the `avr`
-//! feature, `sim::SimTransport` (the firmware running in simavr).
+//! Transports: [`serial::SerialTransport`] (a UART, e.g. `/dev/ttyUSB0`), `i2c::I2cTransport`
+//! (Linux i2c-dev, the module as a slave), [`crate::sim::SimModule`] (the simulated board) and,
+//! with the `avr` feature, `sim::SimTransport` (the bare firmware in simavr).
+//!
+//! # A scan from a robot crate
+//!
+//! With a real module, `SerialTransport::open("/dev/ttyUSB0")?` takes the simulator's place;
+//! the rest is the same. (The simulated EEPROM is blank, so this scan has no network to convert
+//! with: its samples say `NO_IMAGE`. `emr upload`, or [`Scanner::upload`], puts one there.)
+//!
+//! ```
+//! use emr_host::client::Scanner;
+//! use emr_host::sim::{SimConfig, SimModule};
+//! use emr_proto::GridKind;
+//!
+//! let mut scanner = Scanner::new(SimModule::new(SimConfig::default())?);
+//! let scan = scanner.scan(GridKind::Occupancy, |_done| {})?;
+//! for sample in &scan.samples {
+//!     println!("{:>7.2}° {:>5} mm {:?}", f64::from(sample.angle_cdeg) / 100.0, sample.range_mm, sample.quality);
+//! }
+//! assert_eq!(scan.samples.len(), 101); // the default: 180° in 1.8° steps
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 #[cfg(target_os = "linux")]
 pub mod i2c;
