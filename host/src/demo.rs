@@ -16,6 +16,9 @@ use serde::Serialize;
 
 use crate::adc::AdcKind;
 use crate::client::{Cell, ClientError, LocalGrid, LocalScan, Scanner};
+use crate::mapping::MapperParams;
+use crate::mapping::run::{ClipWindow, MapRun, map_tour};
+use crate::mapping::tour::{self, Tour};
 use crate::room::{Room, distance_to_segment};
 use crate::sensor::{SensorModel, Transfer};
 use crate::sim::{Mount, SimConfig, SimError, SimModule};
@@ -297,16 +300,20 @@ fn adc_of(input: u8) -> AdcKind {
     if input <= 8 { AdcKind::Avr10Bit5V } else { AdcKind::Pcf8591_8Bit5V }
 }
 
-/// Runs the demo. `progress` hears the stage's name and its fraction done.
-///
-/// # Errors
-/// [`DemoError`]: the module does not start or refuses a request, or a network cannot be
-/// trained.
-pub fn run(
+/// A simulated module with every sensor's network uploaded.
+struct Prepared {
+    scanner: Scanner<SimModule>,
+    head: crate::sim::SensorMount,
+    max_range_mm: u16,
+    networks: Vec<NetworkSummary>,
+}
+
+/// Trains a network for every sensor model and ADC on the board (or takes the given images),
+/// starts the simulated module and uploads them through the protocol.
+fn prepare(
     options: &DemoOptions,
     progress: &mut dyn FnMut(&'static str, f64),
-) -> Result<DemoOutcome, DemoError> {
-    let begin = Instant::now();
+) -> Result<Prepared, DemoError> {
     let head = options
         .sim
         .sensors
@@ -325,7 +332,6 @@ pub fn run(
             None => groups.push((mount.params.model, adc, vec![mount.input])),
         }
     }
-    let mut networks = Vec::new();
     let mut uploads: Vec<(Vec<u8>, Vec<u8>, NetworkSummary)> = Vec::new();
     for (index, (model, adc, inputs)) in groups.iter().enumerate() {
         progress("training", index as f64 / groups.len() as f64);
@@ -333,19 +339,16 @@ pub fn run(
         let (image, max_abs_cm, rms_cm) = if let Some((_, image)) = given {
             (image.clone(), None, None)
         } else {
+            let failed = |message: String| DemoError::Training {
+                input: inputs[0],
+                model: model.name(),
+                message,
+            };
             let set = TrainingSet::new(model, *adc);
             let train = TrainOptions { seed: options.train_seed, ..TrainOptions::default() };
             let outcome = trainer::train(emr_eeprom::NetKind::Scalar, &set, model.id(), &train)
-                .map_err(|e| DemoError::Training {
-                    input: inputs[0],
-                    model: model.name(),
-                    message: e.to_string(),
-                })?;
-            let image = outcome.network.image().map_err(|e| DemoError::Training {
-                input: inputs[0],
-                model: model.name(),
-                message: e.to_string(),
-            })?;
+                .map_err(|e| failed(e.to_string()))?;
+            let image = outcome.network.image().map_err(|e| failed(e.to_string()))?;
             (image, Some(outcome.evaluation.max_abs_cm), Some(outcome.evaluation.rms_cm))
         };
         let summary = NetworkSummary {
@@ -364,23 +367,46 @@ pub fn run(
     let sim = SimModule::new(options.sim.clone())?;
     let mut scanner = Scanner::new(sim).with_timeout(Duration::from_secs(2));
     scanner.wait_ready(Duration::from_secs(2))?;
+    let mut networks = Vec::new();
+    let count = uploads.len();
     for (index, (image, inputs, mut summary)) in uploads.into_iter().enumerate() {
-        progress("uploading", index as f64 / groups.len() as f64);
+        progress("uploading", index as f64 / count as f64);
         let sensors: Vec<SensorId> = inputs.iter().filter_map(|&n| SensorId::new(n)).collect();
         summary.bank = scanner.upload_shared(&image, &sensors, false)?;
         networks.push(summary);
     }
     progress("uploading", 1.0);
+    Ok(Prepared { scanner, head, max_range_mm, networks })
+}
 
-    let config = ScanConfig {
-        range_cdeg: options.range_cdeg,
-        step_cdeg: options.step_cdeg,
-        start_cdeg: options.start_cdeg,
-        cell_mm: options.cell_mm,
-        samples: options.samples,
-        mode: options.mode,
-        grid: GridKind::Ternary,
-    };
+impl DemoOptions {
+    /// The scan configuration these options ask for (the two-bit map).
+    #[must_use]
+    pub const fn scan_config(&self) -> ScanConfig {
+        ScanConfig {
+            range_cdeg: self.range_cdeg,
+            step_cdeg: self.step_cdeg,
+            start_cdeg: self.start_cdeg,
+            cell_mm: self.cell_mm,
+            samples: self.samples,
+            mode: self.mode,
+            grid: GridKind::Ternary,
+        }
+    }
+}
+
+/// Runs the demo. `progress` hears the stage's name and its fraction done.
+///
+/// # Errors
+/// [`DemoError`]: the module does not start or refuses a request, or a network cannot be
+/// trained.
+pub fn run(
+    options: &DemoOptions,
+    progress: &mut dyn FnMut(&'static str, f64),
+) -> Result<DemoOutcome, DemoError> {
+    let begin = Instant::now();
+    let Prepared { mut scanner, head, max_range_mm, networks } = prepare(options, progress)?;
+    let config = options.scan_config();
     scanner.set_scan_config(config)?;
     let before = scanner.transport_mut().energy();
     let scan = scanner.scan(GridKind::Ternary, |fraction| progress("scanning", fraction))?;
@@ -470,6 +496,68 @@ pub fn run(
         wall_clock_s: begin.elapsed().as_secs_f64(),
     };
     Ok(DemoOutcome { scan, scored, summary, max_range_mm, truth_cells })
+}
+
+/// Drives the simulated module through `tour` in the options' room: at each stop the robot
+/// stands at the stop's true pose and the module scans through the protocol; the scans, the
+/// noisy odometry and compass go to the global mapper (`docs/mapping.md`), which is scored
+/// against the true poses and the room.
+///
+/// The beams start at the robot's origin: the head's axis must be there (the default head).
+///
+/// # Errors
+/// As [`run`]; [`DemoError::Config`] for a stop outside free space or a head off the origin.
+pub fn run_tour(
+    options: &DemoOptions,
+    tour: &Tour,
+    params: MapperParams,
+    progress: &mut dyn FnMut(&'static str, f64),
+) -> Result<MapRun, DemoError> {
+    if options.sim.head.axis_m != [0.0, 0.0] {
+        return Err(DemoError::Config("a tour needs the head's axis on the robot's origin".into()));
+    }
+    let Prepared { mut scanner, head, .. } = prepare(options, progress)?;
+    let config = options.scan_config();
+    scanner.set_scan_config(config)?;
+    let radius_m = options.sim.head.sensor_radius_m;
+    let (_, rated_max_cm) = head.params.model.rated_range_cm();
+    let stops = tour.stops.len().max(1);
+    let mut failure = None;
+    let mut index = 0;
+    let room = options.sim.room.clone();
+    let recorded = tour::run_tour(&room, tour, |truth| {
+        index += 1;
+        if failure.is_some() {
+            return Vec::new();
+        }
+        scanner.transport_mut().set_pose(truth);
+        let done = (index - 1) as f64 / stops as f64;
+        match scanner.scan(GridKind::Occupancy, |f| progress("touring", done + f / stops as f64)) {
+            Ok(scan) => scan
+                .samples
+                .iter()
+                .map(|s| {
+                    // Head angles are clockwise, beams counter-clockwise; ranges from the axis.
+                    let angle_rad = -(f64::from(s.angle_cdeg) / 100.0).to_radians();
+                    let range = (!s.quality.contains(Quality::OUT_OF_RANGE))
+                        .then(|| f64::from(s.range_mm) / 1000.0 + radius_m);
+                    (angle_rad, range)
+                })
+                .collect(),
+            Err(error) => {
+                failure = Some(error);
+                Vec::new()
+            }
+        }
+    })
+    .map_err(|e| DemoError::Config(format!("tour: {e}")))?;
+    if let Some(error) = failure {
+        return Err(error.into());
+    }
+    progress("mapping", 0.0);
+    let window = ClipWindow { min_m: 0.0, max_m: rated_max_cm / 100.0 + radius_m };
+    map_tour(&room, &recorded, window, params, "tour")
+        .map_err(|e| DemoError::Config(format!("global map: {e}")))
 }
 
 fn median(values: &[f64]) -> Option<f64> {

@@ -49,6 +49,10 @@ pub struct DemoArgs {
     /// Use this network image for the head sensor instead of training one.
     #[arg(long)]
     image: Option<PathBuf>,
+    /// Drive through the stops of this tour file (`docs/mapping.md`), scan at each and build
+    /// the global map with drift correction instead of one local map.
+    #[arg(long)]
+    tour: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -96,6 +100,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         options.images.push((1, image));
     }
 
+    if let Some(path) = &args.tour {
+        return tour(args, &options, path);
+    }
     let bar = crate::progress::bar(!args.json, "starting");
     let outcome = demo::run(&options, &mut |stage, fraction| {
         bar.set_message(stage);
@@ -147,5 +154,46 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "wrote map.png, map.pgm, map.yaml, ranges.csv, summary.json into {}",
         args.out.display()
     );
+    Ok(())
+}
+
+/// `emr demo --tour FILE`.
+fn tour(args: &DemoArgs, options: &DemoOptions, path: &std::path::Path) -> Result<()> {
+    use emr_host::mapping::tour::Tour;
+    use emr_host::mapping::{MapperParams, PriorModel};
+    let tour = Tour::from_file(path).with_context(|| format!("tour {}", path.display()))?;
+    let params =
+        MapperParams { prior: PriorModel::from_noise(&tour.odometry), ..MapperParams::default() };
+    let bar = crate::progress::bar(!args.json, "starting");
+    let outcome = demo::run_tour(options, &tour, params, &mut |stage, fraction| {
+        bar.set_message(stage);
+        bar.set_position((fraction * 100.0) as u64);
+    });
+    bar.finish_and_clear();
+    let outcome = outcome?;
+    outcome.write_outputs(&args.out)?;
+    let report = &outcome.report;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(report)?);
+        return Ok(());
+    }
+    let metres = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3} m"));
+    let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.1} %", v * 100.0));
+    outln!(
+        "{} stops scanned by the simulated module, {} matched to the map",
+        report.scans,
+        report.matched_scans
+    );
+    outln!(
+        "mean position error: odometry {}, corrected {}",
+        metres(report.mean_pos_error_odometry_m),
+        metres(report.mean_pos_error_corrected_m)
+    );
+    outln!(
+        "wall cells: precision {}, recall {}",
+        pct(report.wall_cell_precision),
+        pct(report.wall_cell_recall)
+    );
+    outln!("wrote map.png, map.pgm, map.yaml, report.json into {}", args.out.display());
     Ok(())
 }
