@@ -523,7 +523,7 @@ pub fn run_tour(
     let (_, rated_max_cm) = head.params.model.rated_range_cm();
     let stops = tour.stops.len().max(1);
     let mut failure = None;
-    let mut index = 0;
+    let mut index = 0usize;
     let room = options.sim.room.clone();
     let recorded = tour::run_tour(&room, tour, |truth| {
         index += 1;
