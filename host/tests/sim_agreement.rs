@@ -22,11 +22,12 @@
 //!
 //! # Firmware
 //!
-//! The ELF is `firmware/target/emr-firmware-atmega328p.elf` (`cargo xtask firmware`). When it
+//! This file needs the `avr` feature for its main test; the harness's self-check (the native
+//! backend on both sides) runs without it. The ELF is `firmware/target/emr-firmware-atmega328p.elf` (`cargo xtask firmware`). When it
 //! is missing or speaks another protocol version than this build (it predates the sources),
 //! the test says so and passes; `EMR_REQUIRE_FIRMWARE=1` makes that a failure (CI).
-//! `EMR_SIM_AGREEMENT_CASES` sets the number of random cases (default 8).
-#![cfg(feature = "avr")]
+//! `EMR_SIM_AGREEMENT_CASES` sets the number of random cases (default 40, of 40 requests each:
+//! about three minutes of simulated time).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
 mod sim_common;
@@ -329,7 +330,7 @@ struct Outcome {
     avr_time: Duration,
 }
 
-fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
+fn run_case(seed: u64, commands: usize, second: &Backend) -> Result<Option<Outcome>, String> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (room, robot) = random_room(&mut rng);
     let config = SimConfig {
@@ -340,8 +341,7 @@ fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
         ..SimConfig::default()
     };
     let native = SimModule::new(config.clone()).map_err(|e| e.to_string())?;
-    let avr = match SimModule::new(SimConfig { backend: Backend::Avr { firmware: None }, ..config })
-    {
+    let avr = match SimModule::new(SimConfig { backend: second.clone(), ..config }) {
         Ok(avr) => avr,
         Err(error) => return stale(&format!("{error}")),
     };
@@ -430,9 +430,13 @@ fn run_case(seed: u64, commands: usize) -> Result<Option<Outcome>, String> {
         // Let a move finish, and the head sensor measure twice after it.
         earliest = pair.now();
         if matches!(request, Request::Motor(..)) {
-            while pair.native.motors_moving() == Some(true) {
-                let next = pair.native.now_cycles() + 10 * CYCLES_PER_MS;
-                pair.native.run_until(next).unwrap();
+            // The native backend knows when its step timer stops; the other one follows within
+            // its start latency (checked through the board state below).
+            while pair.native.motors_moving() == Some(true)
+                || pair.avr.motors_moving() == Some(true)
+            {
+                let next = pair.now() + 10 * CYCLES_PER_MS;
+                pair.run_until(next);
             }
             earliest = pair.now() + 100 * CYCLES_PER_MS;
             pair.run_until(earliest);
@@ -468,33 +472,53 @@ fn stale(why: &str) -> Result<Option<Outcome>, String> {
     Ok(None)
 }
 
-#[test]
-fn native_and_avr_must_answer_alike() {
-    let cases: u64 =
-        std::env::var("EMR_SIM_AGREEMENT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
-    let started = Instant::now();
-    let (mut commands, mut simulated, mut native_time, mut avr_time) =
-        (0, Duration::ZERO, Duration::ZERO, Duration::ZERO);
+/// Runs `cases` random cases against `second`; the totals, or `None` when skipped.
+fn run_cases(cases: u64, second: &Backend) -> Option<Outcome> {
+    let mut total = Outcome {
+        commands: 0,
+        simulated: Duration::ZERO,
+        native_time: Duration::ZERO,
+        avr_time: Duration::ZERO,
+    };
     for seed in 0..cases {
-        match run_case(seed, 30) {
+        match run_case(seed, 40, second) {
             Ok(Some(outcome)) => {
-                commands += outcome.commands;
-                simulated += outcome.simulated;
-                native_time += outcome.native_time;
-                avr_time += outcome.avr_time;
+                total.commands += outcome.commands;
+                total.simulated += outcome.simulated;
+                total.native_time += outcome.native_time;
+                total.avr_time += outcome.avr_time;
             }
-            Ok(None) => return,
+            Ok(None) => return None,
             Err(message) => panic!("{message}"),
         }
     }
-    let speed = |real: Duration| simulated.as_secs_f64() / real.as_secs_f64().max(1e-9);
+    Some(total)
+}
+
+#[cfg(feature = "avr")]
+#[test]
+fn native_and_avr_must_answer_alike() {
+    let cases: u64 =
+        std::env::var("EMR_SIM_AGREEMENT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(40);
+    let started = Instant::now();
+    let Some(total) = run_cases(cases, &Backend::Avr { firmware: None }) else { return };
+    let speed = |real: Duration| total.simulated.as_secs_f64() / real.as_secs_f64().max(1e-9);
     eprintln!(
-        "{cases} cases, {commands} requests, {:.1} s simulated in {:.1} s: native {:.0}× real time, avr {:.1}×",
-        simulated.as_secs_f64(),
+        "{cases} cases, {} requests, {:.1} s simulated in {:.1} s: native {:.0}× real time, avr {:.1}×",
+        total.commands,
+        total.simulated.as_secs_f64(),
         started.elapsed().as_secs_f64(),
-        speed(native_time),
-        speed(avr_time),
+        speed(total.native_time),
+        speed(total.avr_time),
     );
+}
+
+/// The harness itself is deterministic: the native backend on both sides agrees with itself,
+/// board state included (and this runs without simavr).
+#[test]
+fn the_harness_must_agree_with_itself_on_one_backend() {
+    let total = run_cases(10, &Backend::Native).expect("no firmware involved");
+    assert_eq!(total.commands, 400);
 }
 
 #[test]
