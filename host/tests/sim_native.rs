@@ -246,6 +246,8 @@ fn the_head_should_turn_clockwise_from_the_robots_forward_axis() {
     assert!((heading + std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{heading}");
     assert!((origin.x - 1.5).abs() < 1e-9 && (origin.y - (1.25 - 0.02)).abs() < 1e-9);
     assert!((sim.true_range_m(1).unwrap() - 1.23).abs() < 1e-9);
+    assert_eq!(sim.model().head_range_at_m(1, 90.0), sim.true_range_m(1));
+    assert!((sim.model().head_range_at_m(1, 0.0).unwrap() - forward).abs() < 1e-9);
     // A turned robot turns the beam with it (yaw counter-clockwise, REP 103).
     sim.set_pose(pose(1.5, 1.25, std::f64::consts::FRAC_PI_2));
     let (_, heading) = sim.model().sensor_ray(1).unwrap();

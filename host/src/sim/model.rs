@@ -465,18 +465,36 @@ impl BoardModel {
     fn ray_of(&self, mount: Mount) -> (Point2<f64>, f64) {
         let yaw = self.pose.rotation.angle();
         match mount {
-            Mount::Head => {
-                let axis = self.pose * Point2::new(self.head.axis_m[0], self.head.axis_m[1]);
-                // Head angles are clockwise seen from above, yaws counter-clockwise.
-                let heading = yaw - self.head_angle_deg().to_radians();
-                let origin =
-                    axis + Vector2::new(heading.cos(), heading.sin()) * self.head.sensor_radius_m;
-                (origin, heading)
-            }
+            Mount::Head => self.head_ray_at(self.head_angle_deg()),
             Mount::Fixed { x_m, y_m, yaw_deg } => {
                 (self.pose * Point2::new(x_m, y_m), yaw + yaw_deg.to_radians())
             }
         }
+    }
+
+    /// Where a head sensor would be and look with the head at `angle_deg` (clockwise from the
+    /// robot's forward axis): its front face in the world frame and the beam's yaw (radians,
+    /// REP 103). The head does not move: this is for scoring a scan against the room.
+    #[must_use]
+    pub fn head_ray_at(&self, angle_deg: f64) -> (Point2<f64>, f64) {
+        let axis = self.pose * Point2::new(self.head.axis_m[0], self.head.axis_m[1]);
+        // Head angles are clockwise seen from above, yaws counter-clockwise.
+        let heading = self.pose.rotation.angle() - angle_deg.to_radians();
+        let origin = axis + Vector2::new(heading.cos(), heading.sin()) * self.head.sensor_radius_m;
+        (origin, heading)
+    }
+
+    /// The range along the beam's axis from the head sensor on `input` with the head at
+    /// `angle_deg` to the first surface, metres (`None`: nothing within the sensor's
+    /// `max_range_m`, or no head sensor on `input`).
+    #[must_use]
+    pub fn head_range_at_m(&self, input: u8, angle_deg: f64) -> Option<f64> {
+        let sensor = self.sensors.iter().find(|s| s.mount.input == input)?;
+        if sensor.mount.mount != Mount::Head {
+            return None;
+        }
+        let (origin, heading) = self.head_ray_at(angle_deg);
+        self.room.cast(origin, heading, sensor.mount.params.max_range_m).map(|hit| hit.range_m)
     }
 
     /// The range along the beam's axis from the sensor on `input` to the first surface,
