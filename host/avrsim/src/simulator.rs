@@ -485,7 +485,9 @@ unsafe extern "C" fn on_pin(_irq: *mut ffi::avr_irq_t, value: u32, param: *mut c
     let watch = param.cast::<Watch>();
     // SAFETY: `param` is a live `Watch`; its `shared` points at the live state.
     unsafe {
-        let high = value != 0;
+        // The level is the low bit; simavr sets higher bits in some reports (a compare
+        // output's pin change carries its "output" flag), which are not a high level.
+        let high = value & 1 != 0;
         if (*watch).level == Some(high) {
             return;
         }
