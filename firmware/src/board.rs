@@ -12,6 +12,7 @@ use crate::{chip, clock, stepper};
 pub struct AvrBoard {
     uart: Uart,
     twi: Twi,
+    axes: stepper::AxisLock,
 }
 
 impl AvrBoard {
@@ -21,8 +22,8 @@ impl AvrBoard {
         clock::init();
         chip::adc_init();
         chip::power_init();
-        stepper::init();
-        Self { uart: Uart::new(), twi: Twi::new() }
+        let axes = stepper::init();
+        Self { uart: Uart::new(), twi: Twi::new(), axes }
     }
 }
 
@@ -69,11 +70,15 @@ impl Sensors for AvrBoard {
 
 impl Motors for AvrBoard {
     fn with_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> R {
-        stepper::with_axis(motor.index(), f)
+        stepper::with_axis(&mut self.axes, motor.index(), f)
+    }
+
+    fn with_idle_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> Option<R> {
+        stepper::with_idle_axis(&mut self.axes, motor.index(), f)
     }
 
     fn start_steps(&mut self, motor: MotorId) {
-        stepper::start(motor.index());
+        stepper::start(&mut self.axes, motor.index());
     }
 
     fn output_step(&mut self, motor: MotorId, step: StepOut) {

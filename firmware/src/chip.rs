@@ -318,6 +318,20 @@ pub fn power_select(address: u8) {
     }
 }
 
+/// Turns the interrupts off and returns the previous state for [`interrupts_restore`].
+#[inline(always)]
+pub fn interrupts_off() -> avr_device::interrupt::IrqFlag {
+    avr_device::interrupt::disable_save()
+}
+
+/// Puts the interrupt state saved by [`interrupts_off`] back.
+#[inline(always)]
+pub fn interrupts_restore(saved: avr_device::interrupt::IrqFlag) {
+    // SAFETY: restores the state of the matching `interrupts_off`; the critical section it
+    // protected has ended.
+    unsafe { avr_device::interrupt::restore(saved) };
+}
+
 // ---------------------------------------------------------------------------------------------
 // The steppers' driver lines and Timer1 (docs/hardware.md):
 //

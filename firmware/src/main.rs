@@ -33,9 +33,10 @@ const FIRMWARE_VERSION: [u8; 3] = [
 ];
 
 /// The module's logic lives in a static, not on the stack: its size is then part of the static
-/// SRAM figure that `cargo xtask firmware` checks against the budget.
-static mut MODULE: Module =
-    Module::new(Identity { mcu: chip::MCU, firmware_version: FIRMWARE_VERSION });
+/// SRAM figure that `cargo xtask firmware` checks against the budget. It starts with every byte
+/// zero (`Identity::UNKNOWN`), so it sits in `.bss` and costs no program memory; `main` sets the
+/// identity.
+static mut MODULE: Module = Module::new(Identity::UNKNOWN);
 
 #[avr_device::entry]
 fn main() -> ! {
@@ -49,6 +50,7 @@ fn main() -> ! {
     };
     #[allow(unsafe_code, static_mut_refs)] // Reason: `main` is the only user, and it never returns.
     let module = unsafe { &mut MODULE };
+    module.set_identity(Identity { mcu: chip::MCU, firmware_version: FIRMWARE_VERSION });
     module.start(&mut board, reset_cause);
     loop {
         module.poll(&mut board);

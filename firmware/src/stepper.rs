@@ -1,48 +1,106 @@
 //! The two steppers: their axes, shared with Timer1's compare interrupts, and the module's
 //! [`emr_module::board::Motors`] on them.
+//!
+//! The axes live in one static that only code running with the interrupts off touches: the
+//! compare interrupts (the AVR clears the I flag on entry) and [`with_axis`], which clears it
+//! itself. The main loop can only reach [`with_axis`] through the one [`AxisLock`], borrowed
+//! mutably for the call, so two borrows of the axes never overlap. That replaces a
+//! `Mutex<RefCell<…>>`, whose borrow flag and panic path every call site would inline.
+#![allow(unsafe_code)] // Reason: the axes' static, accessed with the interrupts off.
 
-use core::cell::RefCell;
+use core::cell::UnsafeCell;
 
-use avr_device::interrupt::{self, Mutex};
 use emr_module::motion::{Axis, StepOut};
 use emr_ramp::Direction;
 
 use crate::chip;
 
-static AXES: Mutex<RefCell<[Axis; 2]>> = Mutex::new(RefCell::new([Axis::NEW, Axis::NEW]));
+/// The axes, reachable only with the interrupts off (see the module docs).
+struct Axes(UnsafeCell<[Axis; 2]>);
 
-/// Sets up Timer1 and the driver lines.
-pub fn init() {
+// SAFETY: every access happens with the interrupts off on the single core, and the accesses of
+// the main loop are serialised by `AxisLock` (see the module docs).
+unsafe impl Sync for Axes {}
+
+static AXES: Axes = Axes(UnsafeCell::new([Axis::NEW, Axis::NEW]));
+
+/// The right to touch the axes from the main loop; one exists, owned by the board.
+pub struct AxisLock {
+    _private: (),
+}
+
+/// Sets up Timer1 and the driver lines; returns the main loop's [`AxisLock`].
+pub fn init() -> AxisLock {
     chip::stepper_init();
+    AxisLock { _private: () }
+}
+
+/// Motor `index`'s axis (0 or 1; any other index is taken as 1).
+///
+/// # Safety
+/// No other reference to this axis may be alive while the returned one is used: the interrupts
+/// are off, or the axis is idle (see [`with_idle_axis`]). The element is reached without a
+/// reference to the whole array, so the two axes may be borrowed at the same time.
+#[inline(never)]
+unsafe fn axis(index: usize) -> &'static mut Axis {
+    // SAFETY: the index is masked into the array, and the caller guarantees exclusive access to
+    // that element.
+    unsafe { &mut *AXES.0.get().cast::<Axis>().add(index & 1) }
 }
 
 /// Called by motor `index`'s compare interrupt: the hardware has just raised its STEP line at
 /// the planned tick. Plans the next step, then ends the pulse (its width is this handler's
 /// run time, several microseconds, above the L297's and A4988's minimum).
+#[inline(always)]
 pub fn on_compare(index: usize) {
-    interrupt::free(|cs| {
-        let mut axes = AXES.borrow(cs).borrow_mut();
-        match axes[index].next_step() {
-            Some(step) => {
-                chip::stepper_direction(index, step.direction == Direction::Forward);
-                chip::stepper_schedule(index, step.interval_ticks, false);
-            }
-            None => chip::stepper_halt(index),
+    // SAFETY: an interrupt handler runs with the interrupts off, and the main loop holds no
+    // reference while the interrupts are on.
+    let axis = unsafe { axis(index) };
+    match axis.next_step() {
+        Some(step) => {
+            chip::stepper_direction(index, step.direction == Direction::Forward);
+            chip::stepper_schedule(index, step.interval_ticks, false);
         }
-    });
+        None => chip::stepper_halt(index),
+    }
     chip::stepper_force(index, false);
 }
 
 /// Runs `f` on motor `index`'s axis with the interrupts held off.
-pub fn with_axis<R>(index: usize, f: impl FnOnce(&mut Axis) -> R) -> R {
-    interrupt::free(|cs| f(&mut AXES.borrow(cs).borrow_mut()[index]))
+#[inline(always)]
+pub fn with_axis<R>(_lock: &mut AxisLock, index: usize, f: impl FnOnce(&mut Axis) -> R) -> R {
+    let sreg = chip::interrupts_off();
+    // SAFETY: the interrupts are off, and `_lock`, borrowed mutably for this call, is the only
+    // way the main loop reaches the axes: no other reference is alive.
+    let result = f(unsafe { axis(index) });
+    chip::interrupts_restore(sreg);
+    result
+}
+
+/// Runs `f` on motor `index`'s axis with the interrupts on, if the axis is idle; `None` while
+/// the timer steps it.
+///
+/// An axis whose `running` flag is clear has its compare interrupt off: the handler clears the
+/// flag and stops the interrupt in one go, and only [`start`] (in the main loop, interrupts off)
+/// sets the flag and turns the interrupt on. So nothing but `f` touches the axis meanwhile; the
+/// other motor's handler reaches only its own axis.
+#[inline(always)]
+pub fn with_idle_axis<R>(
+    lock: &mut AxisLock,
+    index: usize,
+    f: impl FnOnce(&mut Axis) -> R,
+) -> Option<R> {
+    if with_axis(lock, index, |axis| axis.running) {
+        return None;
+    }
+    // SAFETY: the axis is idle (see above), and `lock` is borrowed mutably for this call.
+    Some(f(unsafe { axis(index) }))
 }
 
 /// Starts stepping the planned move if the timer does not step this motor already.
-pub fn start(index: usize) {
-    interrupt::free(|cs| {
-        let mut axes = AXES.borrow(cs).borrow_mut();
-        let axis = &mut axes[index];
+#[inline(never)]
+pub fn start(lock: &mut AxisLock, index: usize) {
+    with_axis(lock, index, |axis| {
         if axis.running {
             return;
         }
@@ -55,6 +113,7 @@ pub fn start(index: usize) {
 }
 
 /// One step now, outside the timer's schedule.
+#[inline(never)]
 pub fn single(index: usize, step: StepOut) {
     chip::stepper_direction(index, step.direction == Direction::Forward);
     // DIR set-up time before the edge: a microsecond is ample for the L297 and the A4988.

@@ -1,11 +1,14 @@
 //! The UART: an interrupt fills a ring buffer; the main loop drains it through
 //! [`emr_module::board::SerialLink`]. Transmission waits on the data register (a frame of at most
 //! 72 bytes takes 6.3 ms at 115200 baud); the receive interrupt keeps running meanwhile.
+//!
+//! The ring is touched by the receive interrupt (which runs with the interrupts off) and by the
+//! main loop inside a critical section, so the two never overlap; a plain ring with a byte index
+//! and a count replaces a `Mutex<RefCell<Deque>>`, whose borrow flag and general index
+//! arithmetic cost several hundred bytes of flash here.
+#![allow(unsafe_code)] // Reason: the ring's static, accessed with the interrupts off.
 
-use core::cell::{Cell, RefCell};
-
-use avr_device::interrupt::{self, Mutex};
-use heapless::Deque;
+use core::cell::UnsafeCell;
 
 use crate::chip;
 
@@ -14,20 +17,58 @@ use crate::chip;
 /// little; a flood beyond it is counted as overruns (protocol §4.4) and the frame discarded.
 pub const RX_CAPACITY: usize = 48;
 
-static RX: Mutex<RefCell<Deque<u8, RX_CAPACITY>>> = Mutex::new(RefCell::new(Deque::new()));
-static OVERRUNS: Mutex<Cell<u16>> = Mutex::new(Cell::new(0));
+/// The receive ring and the overrun count.
+struct Ring {
+    bytes: [u8; RX_CAPACITY],
+    /// Index of the oldest byte.
+    head: u8,
+    /// Bytes held.
+    len: u8,
+    /// Bytes lost since the main loop last asked (saturating).
+    overruns: u16,
+}
+
+/// [`Ring`] in a static, reachable only with the interrupts off (see the module docs).
+struct Shared(UnsafeCell<Ring>);
+
+// SAFETY: every access happens with the interrupts off on the single core (see `with_ring`).
+unsafe impl Sync for Shared {}
+
+static RX: Shared =
+    Shared(UnsafeCell::new(Ring { bytes: [0; RX_CAPACITY], head: 0, len: 0, overruns: 0 }));
+
+const _: () = assert!(RX_CAPACITY < 128);
+
+/// Runs `f` on the ring with the interrupts off (they are off already in an interrupt handler;
+/// the state is saved and restored, so this nests).
+fn with_ring<R>(f: impl FnOnce(&mut Ring) -> R) -> R {
+    let saved = chip::interrupts_off();
+    // SAFETY: the interrupts are off, and no reference to the ring outlives this call.
+    let result = f(unsafe { &mut *RX.0.get() });
+    chip::interrupts_restore(saved);
+    result
+}
 
 /// Called by the receive interrupt.
 pub fn on_receive() {
     let Some((byte, lost_before)) = chip::uart_take_received() else { return };
-    interrupt::free(|cs| {
-        let overruns = OVERRUNS.borrow(cs);
+    with_ring(|ring| {
         if lost_before {
-            overruns.set(overruns.get().saturating_add(1));
+            ring.overruns = ring.overruns.saturating_add(1);
         }
-        if RX.borrow(cs).borrow_mut().push_back(byte).is_err() {
-            overruns.set(overruns.get().saturating_add(1));
+        if usize::from(ring.len) >= RX_CAPACITY {
+            ring.overruns = ring.overruns.saturating_add(1);
+            return;
         }
+        // head, len < 48: the sum is below 96, and one subtraction wraps it.
+        let mut tail = ring.head.wrapping_add(ring.len);
+        if usize::from(tail) >= RX_CAPACITY {
+            tail = tail.wrapping_sub(RX_CAPACITY as u8);
+        }
+        if let Some(slot) = ring.bytes.get_mut(usize::from(tail)) {
+            *slot = byte;
+        }
+        ring.len = ring.len.wrapping_add(1);
     });
 }
 
@@ -46,7 +87,16 @@ impl Uart {
 
 impl emr_module::board::SerialLink for Uart {
     fn read_byte(&mut self) -> Option<u8> {
-        interrupt::free(|cs| RX.borrow(cs).borrow_mut().pop_front())
+        with_ring(|ring| {
+            if ring.len == 0 {
+                return None;
+            }
+            let byte = ring.bytes.get(usize::from(ring.head)).copied();
+            let next = ring.head.wrapping_add(1);
+            ring.head = if usize::from(next) >= RX_CAPACITY { 0 } else { next };
+            ring.len = ring.len.wrapping_sub(1);
+            byte
+        })
     }
 
     fn write_byte(&mut self, byte: u8) {
@@ -54,6 +104,6 @@ impl emr_module::board::SerialLink for Uart {
     }
 
     fn take_overruns(&mut self) -> u16 {
-        interrupt::free(|cs| OVERRUNS.borrow(cs).replace(0))
+        with_ring(|ring| core::mem::take(&mut ring.overruns))
     }
 }

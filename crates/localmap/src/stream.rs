@@ -10,7 +10,7 @@
 //!
 use crate::grid::{CellState, raise};
 use crate::raster::{GridKind, Rasteriser, Sample};
-use crate::trig::{SineTable, mul_u16_wide, normalise_turn};
+use crate::trig::{SineTable, high_half, mul_u16_wide, normalise_turn};
 
 impl<T: SineTable> Rasteriser<T> {
     /// Fills `out` with the bytes from `offset_bytes` of the packed grid of `kind` that holds
@@ -86,14 +86,16 @@ impl<T: SineTable> Rasteriser<T> {
     }
 
     /// The 1-bit chunk: each hit whose bit falls inside it.
+    ///
+    /// Everything is 16-bit: the chunk is not empty, so `offset_bytes` lies inside the grid
+    /// (at most 8 129 bytes, 65 025 cells), and every bit number is below 2^16.
     fn stream_occupancy<I>(&self, samples: I, offset_bytes: u16, chunk: &mut [u8])
     where
         I: IntoIterator<Item = Sample>,
     {
-        // Chunks are at most 16 257 bytes: the bit numbers fit u32.
-        let first_bit = u32::from(offset_bytes).wrapping_mul(8);
-        let chunk_bits = u32::try_from(chunk.len()).unwrap_or(0).wrapping_mul(8);
-        let end_bit = first_bit.saturating_add(chunk_bits).min(u32::from(self.cell_count()));
+        let first_bit = offset_bytes.wrapping_mul(8);
+        let chunk_bits = u16::try_from(chunk.len()).unwrap_or(u16::MAX).saturating_mul(8);
+        let end_bit = first_bit.saturating_add(chunk_bits).min(self.cell_count());
         if first_bit >= end_bit {
             return;
         }
@@ -103,28 +105,30 @@ impl<T: SineTable> Rasteriser<T> {
                 continue;
             }
             let Some(cell) = self.cell_of(sample.angle_cdeg, sample.range_mm) else { continue };
-            let bit = u32::from(self.cell_index_unchecked(cell));
-            let Some(relative) = bit.checked_sub(first_bit) else { continue };
-            if relative >= chunk_bits {
+            let bit = self.cell_index_unchecked(cell);
+            if bit < first_bit || bit >= end_bit {
                 continue;
             }
-            let Ok(byte_index) = usize::try_from(relative >> 3) else { continue };
-            if let Some(byte) = chunk.get_mut(byte_index) {
+            let relative = bit.wrapping_sub(first_bit);
+            if let Some(byte) = chunk.get_mut(usize::from(relative >> 3)) {
                 *byte |= 1 << (relative & 7);
             }
         }
     }
 
     /// The 2-bit chunk: each beam's runs in the chunk's rows, and its hit.
+    ///
+    /// 16-bit as the 1-bit chunk: `offset_bytes` lies inside the grid (at most 16 257 bytes),
+    /// so every cell number is below 2^16.
     fn stream_ternary<I>(&self, samples: I, offset_bytes: u16, chunk: &mut [u8])
     where
         I: IntoIterator<Item = Sample>,
     {
-        let width = u32::from(self.width_cells());
+        let width = self.width_cells();
         // Cells [first_cell, end_cell) of the grid are in the chunk (the rest is padding).
-        let first_cell = u32::from(offset_bytes).wrapping_mul(4);
-        let chunk_cells = u32::try_from(chunk.len()).unwrap_or(0).wrapping_mul(4);
-        let end_cell = first_cell.saturating_add(chunk_cells).min(u32::from(self.cell_count()));
+        let first_cell = offset_bytes.wrapping_mul(4);
+        let chunk_cells = u16::try_from(chunk.len()).unwrap_or(u16::MAX).saturating_mul(4);
+        let end_cell = first_cell.saturating_add(chunk_cells).min(self.cell_count());
         if first_cell >= end_cell {
             return;
         }
@@ -136,29 +140,30 @@ impl<T: SineTable> Rasteriser<T> {
             }
             let beam = self.beam(sample.angle_cdeg, sample.range_mm);
             let (low_row, high_row) = beam.cells.row_span();
-            let from_row = first_row.max(u32::from(low_row));
-            let to_row = last_row.min(u32::from(high_row));
-            for row in from_row..=to_row {
-                let Ok(row) = u16::try_from(row) else { break };
-                let Some((first_x, last_x)) = beam.cells.row_run(row) else { continue };
-                // Row starts are at most 254·255: no overflow.
-                let row_start = u32::from(row).wrapping_mul(width);
-                let run_from = row_start.wrapping_add(u32::from(first_x)).max(first_cell);
-                let run_to =
-                    row_start.wrapping_add(u32::from(last_x)).wrapping_add(1).min(end_cell);
-                if run_from < run_to {
-                    free_run(
-                        chunk,
-                        run_from.wrapping_sub(first_cell),
-                        run_to.wrapping_sub(first_cell),
-                    );
+            let from_row = first_row.max(low_row);
+            // Rows are at most W − 1 <= 254: the count below ends.
+            let to_row = last_row.min(high_row);
+            let mut row = from_row;
+            while row <= to_row {
+                if let Some((first_x, last_x)) = beam.cells.row_run(row) {
+                    // Row starts are at most 254·255 and runs end by 65 025: no overflow.
+                    let row_start = row.wrapping_mul(width);
+                    let run_from = row_start.wrapping_add(first_x).max(first_cell);
+                    let run_to = row_start.wrapping_add(last_x).wrapping_add(1).min(end_cell);
+                    if run_from < run_to {
+                        free_run(
+                            chunk,
+                            run_from.wrapping_sub(first_cell),
+                            run_to.wrapping_sub(first_cell),
+                        );
+                    }
                 }
+                row = row.wrapping_add(1);
             }
             if beam.hit {
-                let hit = u32::from(self.cell_index_unchecked(beam.cells.end()));
+                let hit = self.cell_index_unchecked(beam.cells.end());
                 if (first_cell..end_cell).contains(&hit) {
-                    let relative = hit.wrapping_sub(first_cell);
-                    raise(chunk, u16::try_from(relative).unwrap_or(u16::MAX), CellState::Occupied);
+                    raise(chunk, hit.wrapping_sub(first_cell), CellState::Occupied);
                 }
             }
         }
@@ -168,8 +173,8 @@ impl<T: SineTable> Rasteriser<T> {
 impl<T: SineTable> Rasteriser<T> {
     /// The first and last row of the cells `first_cell .. end_cell` (`first_cell < end_cell`):
     /// two divisions, once per chunk.
-    fn rows_of_cells(&self, first_cell: u32, end_cell: u32) -> (u32, u32) {
-        let width = u32::from(self.width_cells());
+    fn rows_of_cells(&self, first_cell: u16, end_cell: u16) -> (u16, u16) {
+        let width = self.width_cells();
         let first_row = first_cell.checked_div(width).unwrap_or(0);
         let last_row = end_cell.saturating_sub(1).checked_div(width).unwrap_or(0);
         (first_row, last_row)
@@ -182,15 +187,15 @@ impl<T: SineTable> Rasteriser<T> {
     /// The beam's rows lie between the origin row `o` and its end row; the end row is at least
     /// `o` when `cos α ≥ 0` (|α| ≤ 90°) and at most `o` otherwise, and differs from `o` by at
     /// most `⌊l_m / l_r⌋ + 1`, which the estimate of the reciprocal bounds by `estimate + 2`.
-    fn may_reach_rows(&self, sample: Sample, (first_row, last_row): (u32, u32)) -> bool {
+    fn may_reach_rows(&self, sample: Sample, (first_row, last_row): (u16, u16)) -> bool {
         let range_mm = if sample.range_mm == Sample::NO_RETURN_MM {
             self.max_range_mm()
         } else {
             sample.range_mm.min(self.max_range_mm())
         };
-        let estimate = mul_u16_wide(range_mm, self.cell_reciprocal()) >> 16;
+        let estimate = high_half(mul_u16_wide(range_mm, self.cell_reciprocal()));
         let reach = estimate.saturating_add(2);
-        let origin = u32::from(self.origin_cell().y);
+        let origin = self.origin_cell().y;
         // cos α ≤ 0 from 90° to 270° of the normalised turn.
         let turn = normalise_turn(sample.angle_cdeg);
         let (low, high) = if (9000..=27_000).contains(&turn) {
@@ -207,19 +212,18 @@ impl<T: SineTable> Rasteriser<T> {
 /// Per byte, with `low` the low bits (`0b01` per cell) of the run's cells in it: a cell's low
 /// bit is set unless its high bit (occupied) is, `byte | (low & !(byte >> 1))`. That leaves
 /// free and occupied cells as they are and turns unknown ones free.
-fn free_run(chunk: &mut [u8], from: u32, to: u32) {
+fn free_run(chunk: &mut [u8], from: u16, to: u16) {
     let mut cell = from;
     while cell < to {
         let byte_index = cell >> 2;
-        let byte_start = byte_index.wrapping_shl(2);
+        let byte_start = byte_index << 2;
         // Cells first_in ..= last_in of this byte (0 ..= 3) belong to the run.
         let first_in = cell.wrapping_sub(byte_start);
         let end_in = to.wrapping_sub(byte_start).min(4);
-        let low_from = 0x55u8.wrapping_shl(first_in.wrapping_mul(2));
-        let low_to = 0x55u8.wrapping_shr(4u32.wrapping_sub(end_in).wrapping_mul(2));
+        let low_from = 0x55u8.wrapping_shl(u32::from(first_in).wrapping_mul(2));
+        let low_to = 0x55u8.wrapping_shr(4u32.wrapping_sub(u32::from(end_in)).wrapping_mul(2));
         let low = low_from & low_to;
-        if let Some(byte) = usize::try_from(byte_index).ok().and_then(|index| chunk.get_mut(index))
-        {
+        if let Some(byte) = chunk.get_mut(usize::from(byte_index)) {
             *byte |= low & !(*byte >> 1);
         }
         cell = byte_start.wrapping_add(4);

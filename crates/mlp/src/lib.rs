@@ -805,6 +805,8 @@ struct Stage {
 impl Stage {
     pub(crate) const IDENTITY: Self =
         Self { half: 0, low: i16::MIN as i32, high: i16::MAX as i32, step: false };
+    /// Every byte zero: the stage of a network without pieces, never applied.
+    pub(crate) const ZERO: Self = Self { half: 0, low: 0, high: 0, step: false };
 
     pub(crate) fn of(layer: &Layer) -> Self {
         let half = if layer.output_shift == 0 {

@@ -54,17 +54,18 @@ pub struct PiecewiseLinear<const N: usize> {
 impl<const N: usize> PiecewiseLinear<N> {
     /// A compiled network with no pieces: every code is out of range. A `static` can start
     /// with it and be filled in place ([`PiecewiseLinear::reset`], [`PiecewiseLinear::push_piece`]).
+    /// Every byte is zero, so such a `static` costs no program memory on an AVR.
     pub const EMPTY: Self = Self {
         starts: [0; N],
         slopes: [0; N],
         intercepts: [0; N],
         pieces: 0,
         input_shift: 0,
-        code_min: 1,
+        code_min: 0,
         code_max: 0,
         unit_mm: 0,
         output_shift: 0,
-        stage: Stage::IDENTITY,
+        stage: Stage::ZERO,
     };
 
     /// Compiles `network` with `weights`, or `None` if the network is not a `1 → H → 1`
@@ -296,15 +297,13 @@ impl<const N: usize> PiecewiseLinear<N> {
             None => start == x_min,
             Some(&before) => start > before && start <= x_max,
         };
-        let fits = |x: i32| slope.checked_mul(x).and_then(|p| p.checked_add(intercept)).is_some();
-        if !valid_start || count >= N || !fits(start) {
+        if !valid_start || count >= N || affine_i32(slope, start, intercept).is_none() {
             return false;
         }
         if let Some(last) = count.checked_sub(1) {
             // The previous piece ends just before this one starts.
             let end = start.wrapping_sub(1);
-            let (s, i) = (self.slopes[last], self.intercepts[last]);
-            if s.checked_mul(end).and_then(|p| p.checked_add(i)).is_none() {
+            if affine_i32(self.slopes[last], end, self.intercepts[last]).is_none() {
                 return false;
             }
         }
@@ -322,10 +321,7 @@ impl<const N: usize> PiecewiseLinear<N> {
         let x_max = i32::from(self.code_max).wrapping_shl(u32::from(self.input_shift));
         match usize::from(self.pieces).checked_sub(1) {
             None => false,
-            Some(last) => self.slopes[last]
-                .checked_mul(x_max)
-                .and_then(|p| p.checked_add(self.intercepts[last]))
-                .is_some(),
+            Some(last) => affine_i32(self.slopes[last], x_max, self.intercepts[last]).is_some(),
         }
     }
 
@@ -356,7 +352,7 @@ impl<const N: usize> PiecewiseLinear<N> {
     /// As [`Network::forward`].
     #[must_use]
     pub fn forward(&self, code: u16) -> Output {
-        if code < self.code_min || code > self.code_max {
+        if self.pieces == 0 || code < self.code_min || code > self.code_max {
             return Output::OutOfRange;
         }
         let x = i32::from(code).wrapping_shl(u32::from(self.input_shift));
@@ -370,6 +366,38 @@ impl<const N: usize> PiecewiseLinear<N> {
         let value = u16::try_from(value).unwrap_or(0);
         Output::InRange { distance_mm: value.saturating_mul(u16::from(self.unit_mm)) }
     }
+}
+
+/// `slope · x + intercept`, `None` when the product or the sum leaves `i32`: what
+/// `slope.checked_mul(x)?.checked_add(intercept)` gives.
+///
+/// # Overflow
+/// Checked on the magnitudes with 16-bit partial products, so that an AVR does not link its
+/// half-kilobyte checked 32-bit multiplication.
+#[inline(never)]
+fn affine_i32(slope: i32, x: i32, intercept: i32) -> Option<i32> {
+    let (a, b) = (slope.unsigned_abs(), x.unsigned_abs());
+    let (a_high, a_low) = (a >> 16, a & 0xFFFF);
+    let (b_high, b_low) = (b >> 16, b & 0xFFFF);
+    if a_high != 0 && b_high != 0 {
+        return None;
+    }
+    // At most one of the cross products is non-zero, and each is below 2^32.
+    let cross = a_high.wrapping_mul(b_low).wrapping_add(a_low.wrapping_mul(b_high));
+    if cross >> 16 != 0 {
+        return None;
+    }
+    let magnitude = a_low.wrapping_mul(b_low).checked_add(cross << 16)?;
+    let product = if (slope < 0) != (x < 0) {
+        // −2^31 is the most negative product.
+        if magnitude > 1 << 31 {
+            return None;
+        }
+        i32::from_ne_bytes(magnitude.to_ne_bytes()).wrapping_neg()
+    } else {
+        i32::try_from(magnitude).ok()?
+    };
+    product.checked_add(intercept)
 }
 
 /// `floor(a / b)` for `b > 0`.
@@ -421,6 +449,43 @@ mod tests {
             PiecewiseLinear::<1>::from_pieces(&network, [(0, 0, 0), (9, 1, 0)].into_iter())
                 .is_none()
         );
+    }
+
+    #[test]
+    fn affine_i32_should_equal_the_checked_operations() {
+        let values = [
+            0,
+            1,
+            -1,
+            2,
+            -2,
+            0xFFFF,
+            0x1_0000,
+            -0x1_0000,
+            46_340,
+            46_341,
+            -46_341,
+            0x7FFF,
+            0x8000,
+            i32::MAX,
+            i32::MIN,
+            i32::MIN + 1,
+            1 << 30,
+            -(1 << 30),
+            123_456_789,
+        ];
+        for &slope in &values {
+            for &x in &values {
+                for intercept in [0, 1, -1, i32::MAX, i32::MIN] {
+                    let expected = slope.checked_mul(x).and_then(|p| p.checked_add(intercept));
+                    assert_eq!(
+                        affine_i32(slope, x, intercept),
+                        expected,
+                        "{slope}·{x}+{intercept}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -87,6 +87,9 @@ pub trait Sensors {
 /// # Contract
 /// - The board owns both [`Axis`] values. [`Motors::with_axis`] MUST run `f` with the axis's
 ///   step interrupt held off, and MUST NOT be called from that interrupt.
+///   [`Motors::with_idle_axis`] MUST run `f` only while the axis's step timer is idle (and
+///   return `None` otherwise); it MAY leave the interrupts on meanwhile, since the timer does
+///   not touch an idle axis.
 /// - [`Motors::start_steps`] MUST, if the motor's step timer is idle, take the axis's next
 ///   step ([`Axis::next_step`]) and schedule it after its interval, setting the direction
 ///   output first; from then on the timer MUST call [`Axis::next_step`] at each step and output
@@ -102,6 +105,12 @@ pub trait Sensors {
 pub trait Motors {
     /// Runs `f` on `motor`'s axis, the step interrupt held off.
     fn with_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> R;
+    /// Runs `f` on `motor`'s axis if its step timer is idle ([`Axis::running`] clear), for work
+    /// too slow to hold the step interrupts off (building a planner); `None` while the timer
+    /// steps the motor. The default holds the interrupt off like [`Motors::with_axis`].
+    fn with_idle_axis<R>(&mut self, motor: MotorId, f: impl FnOnce(&mut Axis) -> R) -> Option<R> {
+        self.with_axis(motor, |axis| if axis.running { None } else { Some(f(axis)) })
+    }
     /// Starts stepping the planned move, if the timer is idle.
     fn start_steps(&mut self, motor: MotorId);
     /// One step now.

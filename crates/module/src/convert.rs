@@ -29,6 +29,8 @@ const CHUNK: usize = 32;
 /// A checked network image of one bank, ready to convert.
 #[derive(Debug, Clone)]
 pub struct Converter {
+    /// Whether a checked image is loaded (the fields below describe it).
+    loaded: bool,
     /// The bank (0 … 7).
     pub bank: u8,
     /// Which copy of the bank (0 = A, 1 = B).
@@ -64,20 +66,27 @@ impl ImageFault {
 }
 
 impl Converter {
-    /// No image: every code is out of range.
-    pub const NONE: Self =
-        Self { bank: u8::MAX, copy: 0, model: 0, adc_kind: 0, pieces: PiecewiseLinear::EMPTY };
+    /// No image: every code is out of range. Every byte is zero (no program memory for a
+    /// `static` holding one on the AVR).
+    pub const NONE: Self = Self {
+        loaded: false,
+        bank: 0,
+        copy: 0,
+        model: 0,
+        adc_kind: 0,
+        pieces: PiecewiseLinear::EMPTY,
+    };
 
     /// Whether a checked image is loaded.
     #[must_use]
     pub const fn is_loaded(&self) -> bool {
-        self.bank != u8::MAX
+        self.loaded
     }
 
     /// Whether it holds copy `copy` of `bank`.
     #[must_use]
     pub const fn holds(&self, bank: u8, copy: u8) -> bool {
-        self.bank == bank && self.copy == copy
+        self.loaded && self.bank == bank && self.copy == copy
     }
 
     /// Reads and checks the image of `bank`, copy `copy`, into `self` (in place: no second copy
@@ -91,7 +100,7 @@ impl Converter {
         bank: u8,
         copy: u8,
     ) -> Result<(), ImageFault> {
-        self.bank = u8::MAX;
+        self.loaded = false;
         let (address, image) = Self::check(eeprom, bank, copy)?;
         let layout = image.layout;
         if !self.pieces.reset_scalar(
@@ -117,8 +126,8 @@ impl Converter {
         if !self.pieces.finish() {
             return Err(ImageFault::Unsupported);
         }
-        (self.bank, self.copy, self.model, self.adc_kind) =
-            (bank, copy, image.sensor_model, image.adc_kind);
+        (self.loaded, self.bank, self.copy, self.model, self.adc_kind) =
+            (true, bank, copy, image.sensor_model, image.adc_kind);
         Ok(())
     }
 

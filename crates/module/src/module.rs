@@ -6,9 +6,10 @@ use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
 use emr_proto::request::{COMMIT_CHANGE_MODEL, SENSOR_COUNT, opcode};
 use emr_proto::{
-    Distance, ErrorCode, ErrorReply, FaultReport, FaultSource, MAX_FRAME_LEN, Mcu, ModuleState,
-    MotorCommand, MotorFlags, MotorId, PROTOCOL_VERSION, Quality, Refusal, Request, RequestFrame,
-    ResetCause, Response, ResponseFrame, SensorId, SlotState, SlotStates, Status, StatusFlags,
+    BufferTooSmall, Distance, ErrorCode, ErrorReply, FaultReport, FaultSource, MAX_FRAME_LEN,
+    MAX_PAYLOAD, Mcu, ModuleState, MotorCommand, MotorId, PROTOCOL_VERSION, Quality, RampConfig,
+    Refusal, Request, RequestFrame, ResetCause, SensorId, SlotState, SlotStates, Status,
+    StatusFlags,
 };
 
 use crate::board::{Board, SerialLink};
@@ -33,6 +34,19 @@ pub struct Identity {
     pub mcu: Mcu,
     /// Its version: major, minor, patch.
     pub firmware_version: [u8; 3],
+}
+
+impl Identity {
+    /// No identity yet (MCU byte 0, version 0.0.0): [`Module::new`] of it is all zero bytes, so
+    /// a `static` of it costs no program memory on the AVR. Set the real one with
+    /// [`Module::set_identity`] before [`Module::start`].
+    pub const UNKNOWN: Self = Self { mcu: Mcu::Unknown(0), firmware_version: [0; 3] };
+
+    /// The status bytes: the MCU's wire byte and the version.
+    const fn to_bytes(self) -> [u8; 4] {
+        let [major, minor, patch] = self.firmware_version;
+        [self.mcu.to_byte(), major, minor, patch]
+    }
 }
 
 /// The module's logic and state.
@@ -63,7 +77,8 @@ struct Reply {
 /// Everything but the buffers.
 #[derive(Debug, Clone)]
 struct State {
-    identity: Identity,
+    /// The identity as the status carries it ([`Identity::to_bytes`]).
+    identity: [u8; 4],
     state: ModuleState,
     reset_cause: ResetCause,
     flags: StatusFlags,
@@ -89,14 +104,15 @@ struct State {
 }
 
 impl Module {
-    /// A module that has not started yet.
+    /// A module that has not started yet. Every byte but the identity's is zero; the defaults
+    /// (the scan configuration, the ramps) are put in place by [`Module::start`].
     #[must_use]
     pub const fn new(identity: Identity) -> Self {
         Self {
             decoder: cobs::Decoder::new(),
             reply: Reply { buffer: [0; MAX_FRAME_LEN], len: 0, answered: None },
             state: State {
-                identity,
+                identity: identity.to_bytes(),
                 state: ModuleState::Starting,
                 reset_cause: ResetCause(0),
                 flags: StatusFlags(0),
@@ -118,16 +134,24 @@ impl Module {
                 cached: Converter::NONE,
                 supply: Supply::new(),
                 unlocked_until_ms: None,
-                scan: Scan::NEW,
+                scan: Scan::UNSET,
                 motor_on: [(0, None); 2],
             },
         }
     }
 
-    /// The start-up sequence (seed §6.6.2): the interfaces are up when this is called; it probes
-    /// the EEPROM, then announces readiness with the ready event (protocol §2.2).
+    /// Replaces the identity given to [`Module::new`] (for a module that was made with
+    /// [`Identity::UNKNOWN`]); call it before [`Module::start`].
+    pub fn set_identity(&mut self, identity: Identity) {
+        self.state.identity = identity.to_bytes();
+    }
+
+    /// The start-up sequence (seed §6.6.2): the interfaces are up when this is called; it puts
+    /// the defaults in place, probes the EEPROM, then announces readiness with the ready event
+    /// (protocol §2.2).
     pub fn start<B: Board>(&mut self, board: &mut B, reset_cause: ResetCause) {
         let state = &mut self.state;
+        state.scan.config = scan::DEFAULT_CONFIG;
         state.reset_cause = reset_cause;
         state.started_ms = board.now_ms();
         board.select_power(None);
@@ -137,19 +161,12 @@ impl Module {
         state.load_images(board);
         for motor in [MotorId::One, MotorId::Two] {
             let config = motion::DEFAULT_RAMP;
-            if let Ok(planner) = Axis::plan(&config) {
-                let _ = board.with_axis(motor, |axis| axis.install(planner, config));
-            }
+            let _ = configure_axis(board, motor, &config, config);
             board.set_driver(motor, false, false, false);
         }
         state.state = ModuleState::Ready;
-        let status = state.status(board);
-        self.reply.build(
-            &mut self.state.counters,
-            EVENT_SEQ,
-            opcode::READY,
-            Ok(Response::Status(status)),
-        );
+        let len = written(state.status(board).emit(self.reply.payload()));
+        self.reply.finish_in_place(EVENT_SEQ, opcode::READY, len);
         self.reply.answered = None;
         self.send_response(board.link());
     }
@@ -187,11 +204,11 @@ impl Module {
             Decoded::Discarded { error, head } => {
                 let code = match error {
                     cobs::FrameError::TooLong => {
-                        counters.too_long = counters.too_long.saturating_add(1);
+                        count(&mut counters.too_long);
                         ErrorCode::FrameTooLong
                     }
                     cobs::FrameError::Malformed => {
-                        counters.malformed = counters.malformed.saturating_add(1);
+                        count(&mut counters.malformed);
                         ErrorCode::Malformed
                     }
                 };
@@ -241,11 +258,12 @@ impl Module {
 }
 
 /// Answers one raw frame into `reply`; false when it cannot be answered.
+#[inline(never)]
 fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mut B) -> bool {
     let counters = &mut state.counters;
     match RequestFrame::parse(raw) {
         Ok(frame) => {
-            counters.frames_ok = counters.frames_ok.saturating_add(1);
+            count(&mut counters.frames_ok);
             let crc = emr_proto::Frame::new_unchecked(raw).crc();
             if reply.answered == Some((frame.seq, crc)) {
                 // A retransmission: the response is still in the buffer (protocol §2.2).
@@ -253,22 +271,20 @@ fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mu
             }
             let op = frame.request.opcode();
             match state.execute(frame.request, board, reply.payload()) {
-                Answer::Message(outcome) => {
-                    reply.build(&mut state.counters, frame.seq, op, outcome)
-                }
-                Answer::InPlace(len) => reply.finish_in_place(frame.seq, op, len),
+                Ok(len) => reply.finish_in_place(frame.seq, op, len),
+                Err(error) => reply.build_error(&mut state.counters, frame.seq, op, error),
             }
             reply.answered = Some((frame.seq, crc));
         }
         Err(refusal) => {
             if raw.len() < 2 {
-                counters.malformed = counters.malformed.saturating_add(1);
+                count(&mut counters.malformed);
                 return false;
             }
             match refusal.reply.code {
-                ErrorCode::BadCrc => counters.crc_errors = counters.crc_errors.saturating_add(1),
-                ErrorCode::Malformed => counters.malformed = counters.malformed.saturating_add(1),
-                _ => counters.frames_ok = counters.frames_ok.saturating_add(1),
+                ErrorCode::BadCrc => count(&mut counters.crc_errors),
+                ErrorCode::Malformed => count(&mut counters.malformed),
+                _ => count(&mut counters.frames_ok),
             }
             reply.refuse(counters, refusal);
         }
@@ -276,28 +292,42 @@ fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mu
     true
 }
 
-/// What [`State::execute`] answers.
-enum Answer {
-    /// A response to emit.
-    Message(Result<Response<'static>, ErrorReply>),
-    /// A successful response whose payload of this many bytes is already in the response
-    /// buffer ([`Reply::payload`]).
-    InPlace(usize),
+/// Adds one to a counter, saturating (one routine for the module's many counters).
+#[inline(never)]
+fn count(counter: &mut u16) {
+    *counter = counter.saturating_add(1);
 }
 
-impl From<Result<Response<'static>, ErrorReply>> for Answer {
-    fn from(outcome: Result<Response<'static>, ErrorReply>) -> Self {
-        Self::Message(outcome)
-    }
+/// The payload length an `emit` reports (every payload the module builds fits its buffer).
+fn written(result: Result<usize, BufferTooSmall>) -> usize {
+    result.unwrap_or(0)
+}
+
+/// What a request handler answers: the length of the payload it wrote into the response buffer
+/// ([`Reply::payload`]), or the error to send.
+type Answer = Result<usize, ErrorReply>;
+
+/// Plans `config`'s ramp into `motor`'s axis (remembering `kept` as its ramp), with the step
+/// interrupts on: the setup takes milliseconds. See [`Axis::configure`].
+#[inline(never)]
+fn configure_axis<B: Board>(
+    board: &mut B,
+    motor: MotorId,
+    config: &RampConfig,
+    kept: RampConfig,
+) -> Result<(), motion::MotionError> {
+    board
+        .with_idle_axis(motor, |axis| axis.configure(config, kept))
+        .unwrap_or(Err(motion::MotionError::Moving))
 }
 
 impl Reply {
     /// The payload area of the response buffer.
-    fn payload(&mut self) -> &mut [u8; emr_proto::MAX_PAYLOAD] {
-        let area = self.buffer.get_mut(3..3 + emr_proto::MAX_PAYLOAD);
+    fn payload(&mut self) -> &mut [u8; MAX_PAYLOAD] {
+        let area = self.buffer.get_mut(3..3 + MAX_PAYLOAD);
         // The buffer holds 3 header bytes, the largest payload and the CRC.
-        const _: () = assert!(MAX_FRAME_LEN >= 3 + emr_proto::MAX_PAYLOAD + 2);
-        match area.and_then(|a| <&mut [u8; emr_proto::MAX_PAYLOAD]>::try_from(a).ok()) {
+        const _: () = assert!(MAX_FRAME_LEN >= 3 + MAX_PAYLOAD + 2);
+        match area.and_then(|a| <&mut [u8; MAX_PAYLOAD]>::try_from(a).ok()) {
             Some(area) => area,
             None => unreachable!("the frame buffer has room for the largest payload"),
         }
@@ -308,105 +338,84 @@ impl Reply {
     }
 
     fn refuse(&mut self, counters: &mut FaultReport, refusal: Refusal) {
-        self.build(counters, refusal.seq, refusal.op, Err(refusal.reply));
+        self.build_error(counters, refusal.seq, refusal.op, refusal.reply);
         self.answered = None;
     }
 
-    /// Builds the raw response in the buffer.
-    fn build(
-        &mut self,
-        counters: &mut FaultReport,
-        seq: u8,
-        op: u8,
-        outcome: Result<Response<'_>, ErrorReply>,
-    ) {
-        if let Err(reply) = outcome {
-            counters.last_error = [reply.code.to_byte(), reply.detail];
-        }
-        let frame = ResponseFrame { seq, op, outcome };
-        self.len = match frame.emit(&mut self.buffer) {
-            Ok(len) => len,
-            // Every payload the module builds fits; should one not, say so rather than send a
-            // truncated frame.
-            Err(_) => ResponseFrame {
-                seq,
-                op,
-                outcome: Err(ErrorReply::new(ErrorCode::HardwareFault, 0)),
-            }
-            .emit(&mut self.buffer)
-            .unwrap_or(0),
-        };
+    /// Builds the raw error response in the buffer, and remembers the error for the status.
+    #[inline(never)]
+    fn build_error(&mut self, counters: &mut FaultReport, seq: u8, op: u8, reply: ErrorReply) {
+        counters.last_error = [reply.code.to_byte(), reply.detail];
+        self.len = emr_proto::frame::emit_error(&mut self.buffer, seq, op, reply).unwrap_or(0);
     }
 }
 
 impl State {
+    #[inline(never)]
     fn execute<B: Board>(
         &mut self,
         request: Request<'_>,
         board: &mut B,
-        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+        payload: &mut [u8; MAX_PAYLOAD],
     ) -> Answer {
         self.expire_unlock(board.now_ms());
         if self.scan.running() && !allowed_while_scanning(&request) {
-            return Answer::Message(Err(ErrorReply::new(ErrorCode::Busy, opcode::SCAN)));
+            return Err(ErrorReply::new(ErrorCode::Busy, opcode::SCAN));
         }
-        let outcome = match request {
-            Request::Status => Ok(Response::Status(self.status(board))),
+        match request {
+            Request::Status => Ok(written(self.status(board).emit(payload))),
             Request::Faults => {
-                let report = self.counters;
+                let len = written(self.counters.emit(payload));
                 self.counters.flags = emr_proto::FaultFlags(0);
-                Ok(Response::Faults(report))
+                Ok(len)
             }
             Request::Reset => {
                 self.restart_pending = true;
-                Ok(Response::Done)
+                Ok(0)
             }
             Request::Adc(sensor) => {
-                self.raw_reading(board, sensor).map(|raw| Response::Adc { raw })
+                let raw = self.raw_reading(board, sensor)?;
+                payload[..2].copy_from_slice(&raw.to_le_bytes());
+                Ok(2)
             }
-            Request::Distance(sensor) => self.distance(board, sensor).map(Response::Distance),
+            Request::Distance(sensor) => Ok(written(self.distance(board, sensor)?.emit(payload))),
             Request::AllAdc | Request::AllDistances => {
-                self.sweep(board, request == Request::AllDistances, payload);
-                return Answer::InPlace(emr_proto::InputValues::LEN);
+                self.sweep(board, matches!(request, Request::AllDistances), payload);
+                Ok(emr_proto::InputValues::LEN)
             }
             Request::EepromRead { address, len } => {
-                let data = &mut payload[..usize::from(len).min(emr_proto::MAX_PAYLOAD)];
-                match self.eeprom_read(board, address, data) {
-                    Ok(()) => return Answer::InPlace(data.len()),
-                    Err(reply) => Err(reply),
-                }
+                let data = &mut payload[..usize::from(len).min(MAX_PAYLOAD)];
+                self.eeprom_read(board, address, data)?;
+                Ok(data.len())
             }
             Request::Unlock => {
                 self.unlocked_until_ms = Some(board.now_ms().wrapping_add(UNLOCK_MS));
                 self.flags = self.flags.with(StatusFlags::EEPROM_UNLOCKED, true);
-                Ok(Response::Done)
+                Ok(0)
             }
             Request::EepromWrite { address, data } => self.eeprom_write(board, address, data),
             Request::CommitImage { bank, model, inputs, flags } => {
                 self.commit_image(board, bank, model, inputs, flags)
             }
-            Request::Motor(motor, command) => self.motor(board, motor, command),
-            Request::Scan => self.start_scan(board).map(Response::ScanStarted),
-            Request::GetScanConfig => Ok(Response::ScanConfig(self.scan.config)),
-            Request::SetScanConfig(config) => self.check_scan_config(&config, board).map(|()| {
+            Request::Motor(motor, command) => {
+                Ok(written(self.motor(board, motor, command)?.emit(payload)))
+            }
+            Request::Scan => Ok(written(self.start_scan(board)?.emit(payload))),
+            Request::GetScanConfig => Ok(written(self.scan.config.emit(payload))),
+            Request::SetScanConfig(config) => {
+                self.check_scan_config(&config, board)?;
                 self.scan.config = config;
-                Response::ScanConfig(config)
-            }),
-            Request::Ranges { first } => match self.ranges(board, first, payload) {
-                Ok(len) => return Answer::InPlace(len),
-                Err(reply) => Err(reply),
-            },
-            Request::Grid { kind, offset } => match self.grid(board, kind, offset, payload) {
-                Ok(len) => return Answer::InPlace(len),
-                Err(reply) => Err(reply),
-            },
-            Request::Power(command) => self.power(board, command).map(Response::Power),
+                Ok(written(config.emit(payload)))
+            }
+            Request::Ranges { first } => self.ranges(board, first, payload),
+            Request::Grid { kind, offset } => self.grid(board, kind, offset, payload),
+            Request::Power(command) => Ok(written(self.power(board, command)?.emit(payload))),
             // Valid requests whose part of the module is not built yet.
             Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
-        };
-        Answer::Message(outcome)
+        }
     }
 
+    #[inline(never)]
     fn status<B: Board>(&self, board: &mut B) -> Status {
         let moving = board.with_axis(MotorId::One, |a| a.is_moving())
             || board.with_axis(MotorId::Two, |a| a.is_moving());
@@ -417,8 +426,8 @@ impl State {
         };
         Status {
             protocol_version: PROTOCOL_VERSION,
-            firmware_version: self.identity.firmware_version,
-            mcu: self.identity.mcu,
+            firmware_version: [self.identity[1], self.identity[2], self.identity[3]],
+            mcu: Mcu::from_byte(self.identity[0]),
             state,
             reset_cause: self.reset_cause,
             flags: self.flags.with(StatusFlags::SCAN_AVAILABLE, self.scan.available),
@@ -436,12 +445,29 @@ impl State {
         self.slots.get(index)
     }
 
+    /// The bank of sensor input `input` in the current directory.
+    fn bank_of(&self, input: u8) -> Option<u8> {
+        match &self.directory {
+            Some((directory, _)) => directory.bank_of(input),
+            None => None,
+        }
+    }
+
+    /// The sensor model of the image input `input` uses (0, custom, without one).
+    #[inline(never)]
+    fn model_of(&self, input: u8) -> u8 {
+        self.bank_of(input)
+            .and_then(|bank| self.banks.get(usize::from(bank)))
+            .map_or(0, |&(_, m)| m)
+    }
+
     fn set_slot_state(&mut self, index: usize, state: SlotState) {
         self.slots.set(index, state);
     }
 
     /// Reads the directory, checks every committed image, and sets the slot states (seed
     /// §6.6.2: "load the conversion network from the EEPROM").
+    #[inline(never)]
     fn load_images<B: Board>(&mut self, board: &mut B) {
         self.cached = Converter::NONE;
         self.slots = SlotStates::EMPTY;
@@ -457,7 +483,8 @@ impl State {
                 return;
             }
         };
-        let Some((directory, _)) = self.directory else { return };
+        let Some((directory, _)) = &self.directory else { return };
+        let directory = *directory;
         for bank in 0..BANKS as u8 {
             let Some(copy) = directory.committed_copy(bank) else { continue };
             board.feed_watchdog();
@@ -487,6 +514,7 @@ impl State {
     }
 
     /// The converter of `sensor`, from the cache or loaded now (and cached).
+    #[inline(never)]
     fn converter<B: Board>(
         &mut self,
         board: &mut B,
@@ -495,7 +523,7 @@ impl State {
         if !self.slot_state(sensor.index()).is_valid() {
             return Ok(None);
         }
-        let Some((directory, _)) = self.directory else { return Ok(None) };
+        let Some((directory, _)) = &self.directory else { return Ok(None) };
         let Some(bank) = directory.bank_of(sensor.number()) else { return Ok(None) };
         let Some(copy) = directory.committed_copy(bank) else { return Ok(None) };
         if !self.cached.is_loaded() || !self.cached.holds(bank, copy) {
@@ -505,15 +533,11 @@ impl State {
     }
 
     fn warm_up_of(&self, sensor: SensorId) -> u16 {
-        let model = self
-            .directory
-            .and_then(|(d, _)| d.bank_of(sensor.number()))
-            .and_then(|bank| self.banks.get(usize::from(bank)))
-            .map_or(0, |&(_, model)| model);
-        warm_up_ms(model)
+        warm_up_ms(self.model_of(sensor.number()))
     }
 
     /// Median raw reading of `sensor`, after its warm-up.
+    #[inline(never)]
     fn raw_reading_with<B: Board>(
         &mut self,
         board: &mut B,
@@ -535,12 +559,8 @@ impl State {
 
     /// Raw readings (`u16::MAX` without a converter) or distances (0 without one) of every
     /// input, into `out` as the payload of `y` or `d`.
-    fn sweep<B: Board>(
-        &mut self,
-        board: &mut B,
-        distances: bool,
-        out: &mut [u8; emr_proto::MAX_PAYLOAD],
-    ) {
+    #[inline(never)]
+    fn sweep<B: Board>(&mut self, board: &mut B, distances: bool, out: &mut [u8; MAX_PAYLOAD]) {
         for (number, pair) in (1..).zip(out.chunks_exact_mut(2)) {
             let value = match SensorId::new(number) {
                 Some(sensor) if distances => {
@@ -561,6 +581,7 @@ impl State {
         self.raw_reading_with(board, sensor).map(|(raw, _)| raw)
     }
 
+    #[inline(never)]
     fn distance<B: Board>(
         &mut self,
         board: &mut B,
@@ -604,6 +625,7 @@ impl State {
         self.flags = self.flags.with(StatusFlags::EEPROM_UNLOCKED, false);
     }
 
+    #[inline(never)]
     fn eeprom_read<B: Board>(
         &mut self,
         board: &mut B,
@@ -616,12 +638,8 @@ impl State {
         Eeprom::new(board.bus()).read(address, data).map_err(|e| eeprom_fault(&e))
     }
 
-    fn eeprom_write<B: Board>(
-        &mut self,
-        board: &mut B,
-        address: u16,
-        data: &[u8],
-    ) -> Result<Response<'static>, ErrorReply> {
+    #[inline(never)]
+    fn eeprom_write<B: Board>(&mut self, board: &mut B, address: u16, data: &[u8]) -> Answer {
         if self.unlocked_until_ms.is_none() {
             return Err(ErrorReply::new(ErrorCode::Locked, 0));
         }
@@ -632,14 +650,16 @@ impl State {
             return Err(ErrorReply::bad_argument(0));
         }
         let result = Eeprom::new(board.bus()).write_verified(address, data);
-        self.flags = self
-            .flags
-            .with(StatusFlags::EEPROM_WRITE_PROTECTED, result == Err(EepromError::WriteProtected));
+        self.flags = self.flags.with(
+            StatusFlags::EEPROM_WRITE_PROTECTED,
+            matches!(result, Err(EepromError::WriteProtected)),
+        );
         result.map_err(|e| eeprom_fault(&e))?;
         self.unlocked_until_ms = Some(board.now_ms().wrapping_add(UNLOCK_MS));
-        Ok(Response::Done)
+        Ok(0)
     }
 
+    #[inline(never)]
     fn commit_image<B: Board>(
         &mut self,
         board: &mut B,
@@ -647,7 +667,7 @@ impl State {
         model: u8,
         inputs: u32,
         flags: u8,
-    ) -> Result<Response<'static>, ErrorReply> {
+    ) -> Answer {
         let bad_image = |detail| ErrorReply::new(ErrorCode::BadImage, detail);
         if self.unlocked_until_ms.is_none() {
             return Err(ErrorReply::new(ErrorCode::Locked, 0));
@@ -674,12 +694,9 @@ impl State {
             if adc_kind_of(input) != header.adc_kind {
                 return Err(bad_image(5));
             }
-            let current_model = directory
-                .bank_of(input)
-                .and_then(|b| self.banks.get(usize::from(b)))
-                .map(|&(_, m)| m);
+            // A valid slot has a bank (and so a model).
             let valid = self.slot_state(usize::from(input - 1)).is_valid();
-            if valid && current_model != Some(model) && flags & COMMIT_CHANGE_MODEL == 0 {
+            if valid && self.model_of(input) != model && flags & COMMIT_CHANGE_MODEL == 0 {
                 return Err(bad_image(2));
             }
             next.slots[usize::from(input - 1)] = bank;
@@ -688,7 +705,7 @@ impl State {
             .map_err(|_| ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8))?;
         self.lock();
         self.load_images(board);
-        Ok(Response::Done)
+        Ok(0)
     }
 }
 
@@ -701,16 +718,17 @@ fn eeprom_fault(error: &EepromError) -> ErrorReply {
 }
 
 // The payload area holds exactly the 64 bytes of 32 values.
-const _: () = assert!(emr_proto::InputValues::LEN == emr_proto::MAX_PAYLOAD);
+const _: () = assert!(emr_proto::InputValues::LEN == MAX_PAYLOAD);
 
 impl State {
     /// A motor command (protocol §3.6); every one answers with the motor's state.
+    #[inline(never)]
     fn motor<B: Board>(
         &mut self,
         board: &mut B,
         motor: MotorId,
         command: MotorCommand,
-    ) -> Result<Response<'static>, ErrorReply> {
+    ) -> Result<emr_proto::MotorStatus, ErrorReply> {
         let busy = ErrorReply::new(ErrorCode::Busy, motor.opcode());
         let refuse = |error: MotionError| match error {
             MotionError::Moving => busy,
@@ -720,60 +738,62 @@ impl State {
                 ErrorReply::new(ErrorCode::HardwareFault, motor_fault_source(motor))
             }
         };
-        let mut start = false;
-        match command {
+        // What needs no lock comes first: the ramp's setup (milliseconds), the angle's
+        // conversion (divisions).
+        let target = match command {
             MotorCommand::Configure(config) => {
-                // Built outside the step interrupt's lock: setup takes tens of milliseconds.
-                let planner = Axis::plan(&config).map_err(refuse)?;
-                board.with_axis(motor, |axis| axis.install(planner, config)).map_err(refuse)?;
-            }
-            MotorCommand::On => board.with_axis(motor, Axis::enable),
-            MotorCommand::Off => {
-                start = board.with_axis(motor, Axis::request_disable);
-                if !start {
-                    self.finish_disable(board, motor);
-                }
-            }
-            MotorCommand::HalfStep | MotorCommand::FullStep => {
-                let half = command == MotorCommand::HalfStep;
-                board.with_axis(motor, |axis| axis.set_half_step(half)).map_err(refuse)?;
-            }
-            MotorCommand::Left | MotorCommand::Right => {
-                let right = command == MotorCommand::Right;
-                board.with_axis(motor, |axis| axis.set_right(right));
-            }
-            MotorCommand::Step => {
-                let step = board.with_axis(motor, |axis| {
-                    axis.enable();
-                    axis.single_step()
-                });
-                let step = step.map_err(refuse)?;
-                self.drive(board, motor);
-                board.output_step(motor, step);
+                configure_axis(board, motor, &config, config).map_err(refuse)?;
+                0
             }
             MotorCommand::MoveTo { angle_cdeg } => {
                 let half = board.with_axis(motor, |axis| axis.half_step());
                 let per_rev =
                     if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV };
-                let target =
-                    steps_from_cdeg(angle_cdeg, per_rev).ok_or(ErrorReply::bad_argument(1))?;
-                board.with_axis(motor, |axis| axis.move_to(target)).map_err(refuse)?;
-                start = true;
+                steps_from_cdeg(angle_cdeg, per_rev).ok_or(ErrorReply::bad_argument(1))?
             }
-            MotorCommand::GoTo { position_steps } => {
-                board.with_axis(motor, |axis| axis.move_to(position_steps)).map_err(refuse)?;
-                start = true;
-            }
-            MotorCommand::Stop => board.with_axis(motor, Axis::stop),
-            MotorCommand::Zero => board.with_axis(motor, Axis::zero).map_err(refuse)?,
-            MotorCommand::Query => {}
+            MotorCommand::GoTo { position_steps } => position_steps,
+            _ => 0,
+        };
+        // Then the axis, in one critical section: whether to start the timer, a single step.
+        let (start, step) = board
+            .with_axis(motor, |axis| {
+                let mut start = false;
+                let mut step = None;
+                match command {
+                    MotorCommand::On => axis.enable(),
+                    MotorCommand::Off => start = axis.request_disable(),
+                    MotorCommand::HalfStep => axis.set_half_step(true)?,
+                    MotorCommand::FullStep => axis.set_half_step(false)?,
+                    MotorCommand::Left => axis.set_right(false),
+                    MotorCommand::Right => axis.set_right(true),
+                    MotorCommand::Step => {
+                        axis.enable();
+                        step = Some(axis.single_step()?);
+                    }
+                    MotorCommand::MoveTo { .. } | MotorCommand::GoTo { .. } => {
+                        axis.move_to(target)?;
+                        start = true;
+                    }
+                    MotorCommand::Stop => axis.stop(),
+                    MotorCommand::Zero => axis.zero()?,
+                    MotorCommand::Configure(_) | MotorCommand::Query => {}
+                }
+                Ok((start, step))
+            })
+            .map_err(refuse)?;
+        if matches!(command, MotorCommand::Off) && !start {
+            self.finish_disable(board, motor);
+        }
+        if let Some(step) = step {
+            self.drive(board, motor);
+            board.output_step(motor, step);
         }
         self.drive(board, motor);
         if start {
             board.start_steps(motor);
         }
         let home = board.home(motor);
-        Ok(Response::Motor(board.with_axis(motor, |axis| axis.status(home))))
+        Ok(board.with_axis(motor, |axis| axis.status(home)))
     }
 
     /// Puts the axis's enable and step mode on the driver's inputs.
@@ -792,11 +812,10 @@ impl State {
 
     /// Background work on the motors, every turn of the main loop: a pending disable, a driver
     /// fault, the current reduction once a move is over.
+    #[inline(never)]
     fn motor_tasks<B: Board>(&mut self, board: &mut B) {
         for motor in [MotorId::One, MotorId::Two] {
-            if board.fault(motor)
-                && !board.with_axis(motor, |a| a.status(None).flags.contains(MotorFlags::FAULT))
-            {
+            if board.fault(motor) && !board.with_axis(motor, |a| a.faulted()) {
                 board.with_axis(motor, Axis::latch_fault);
                 let flag = match motor {
                     MotorId::One => emr_proto::FaultFlags::MOTOR_1,
@@ -835,12 +854,10 @@ fn allowed_while_scanning(request: &Request<'_>) -> bool {
 impl State {
     /// The head sensor's input, converter model and the sensor's maximum range.
     fn head_model(&self) -> u8 {
-        self.directory
-            .and_then(|(d, _)| d.bank_of(SensorId::HEAD.number()))
-            .and_then(|bank| self.banks.get(usize::from(bank)))
-            .map_or(0, |&(_, model)| model)
+        self.model_of(SensorId::HEAD.number())
     }
 
+    #[inline(never)]
     fn check_scan_config<B: Board>(
         &self,
         config: &emr_proto::ScanConfig,
@@ -863,6 +880,7 @@ impl State {
     }
 
     /// `e`: starts a scan with the configuration in force (protocol §3.4).
+    #[inline(never)]
     fn start_scan<B: Board>(
         &mut self,
         board: &mut B,
@@ -901,10 +919,10 @@ impl State {
                         .min(u16::try_from(sweep_sps).unwrap_or(u16::MAX)),
                     ..ramp
                 };
-                let planner = Axis::plan(&sweep).map_err(|_| ErrorReply::bad_argument(3))?;
-                board
-                    .with_axis(MotorId::One, |axis| axis.install(planner, ramp))
-                    .map_err(|_| ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1))?;
+                configure_axis(board, MotorId::One, &sweep, ramp).map_err(|error| match error {
+                    motion::MotionError::BadRamp(_) => ErrorReply::bad_argument(3),
+                    _ => ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1),
+                })?;
                 // Run up over the ramp's length plus a segment before the first angle.
                 let run_up = board.with_axis(MotorId::One, |a| a.ramp_steps()) + segment;
                 start - run_up
@@ -929,6 +947,7 @@ impl State {
     }
 
     /// Advances a running scan; called every turn of the main loop.
+    #[inline(never)]
     fn scan_tick<B: Board>(&mut self, board: &mut B) {
         let now = board.now_ms();
         let config = self.scan.taken_with;
@@ -1024,6 +1043,7 @@ impl State {
     }
 
     /// Measures the head sensor now and stores sample `index` at `angle_cdeg`.
+    #[inline(never)]
     fn take_sample<B: Board>(&mut self, board: &mut B, index: u16, angle_cdeg: i32) {
         let samples = self.scan.taken_with.samples;
         let warm_up = self.warm_up_of(SensorId::HEAD);
@@ -1059,6 +1079,7 @@ impl State {
 
     /// After the last sample: the sensor off, the one-bit map into the EEPROM, the head back to
     /// zero.
+    #[inline(never)]
     fn finish_scan<B: Board>(&mut self, board: &mut B) -> Phase {
         self.scan.last_ms = board.now_ms().wrapping_sub(self.scan.started_ms);
         self.supply.select(board, None);
@@ -1072,13 +1093,12 @@ impl State {
     /// The motor's own ramp back after a continuous scan's sweep ramp.
     fn restore_ramp<B: Board>(&mut self, board: &mut B) {
         let config = board.with_axis(MotorId::One, |a| a.config());
-        if let Ok(planner) = Axis::plan(&config) {
-            let _ = board.with_axis(MotorId::One, |axis| axis.install(planner, config));
-        }
+        let _ = configure_axis(board, MotorId::One, &config, config);
     }
 
     /// Rasterises the stored samples into the EEPROM's map region, 32 bytes at a time, then the
     /// header (`docs/eeprom.md` §6: grid first, so a header never describes a missing grid).
+    #[inline(never)]
     fn store_map<B: Board>(&mut self, board: &mut B) -> Result<(), ErrorReply> {
         let config = self.scan.taken_with;
         let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
@@ -1122,11 +1142,12 @@ impl State {
 
     /// `r`: up to 12 samples from `first`, read from the EEPROM straight into the response
     /// (protocol §4.7: total, first, then 5 bytes per sample).
+    #[inline(never)]
     fn ranges<B: Board>(
         &mut self,
         board: &mut B,
         first: u16,
-        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+        payload: &mut [u8; MAX_PAYLOAD],
     ) -> Result<usize, ErrorReply> {
         if !self.scan.available {
             return Err(ErrorReply::new(ErrorCode::NoData, 0));
@@ -1148,12 +1169,13 @@ impl State {
 
     /// `g`: up to 48 bytes of the local map from `offset` (protocol §4.8): the one-bit map from
     /// the EEPROM's map region, the two-bit map rasterised from the stored samples.
+    #[inline(never)]
     fn grid<B: Board>(
         &mut self,
         board: &mut B,
         kind: emr_proto::GridKind,
         offset: u16,
-        payload: &mut [u8; emr_proto::MAX_PAYLOAD],
+        payload: &mut [u8; MAX_PAYLOAD],
     ) -> Result<usize, ErrorReply> {
         if !self.scan.available {
             return Err(ErrorReply::new(ErrorCode::NoData, 0));
@@ -1201,6 +1223,7 @@ impl State {
     }
 
     /// `p`: sensor power and the power report (protocol §3.10, §4.9).
+    #[inline(never)]
     fn power<B: Board>(
         &mut self,
         board: &mut B,

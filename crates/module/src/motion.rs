@@ -50,17 +50,23 @@ pub struct StepOut {
 }
 
 /// One motor's motion state.
+///
+/// [`Axis::NEW`] has no ramp yet: install one ([`Axis::install`]) before the first move. The
+/// module installs [`DEFAULT_RAMP`] when it starts.
+// `repr(C)`, small fields first: the AVR reaches 63 bytes from a pointer with one instruction,
+// so the flags and the planner's per-step fields (at its start) stay within reach.
+#[repr(C)]
 #[derive(Debug, Clone)]
 pub struct Axis {
-    planner: Option<Planner>,
-    config: RampConfig,
+    /// Step interrupt running (set by the board's timer, read by the logic).
+    pub running: bool,
     flags: MotorFlags,
     /// Half-steps mod 8 since the driver's home state.
     phase: u8,
     /// `m a` was asked: reset and disable once the homing move is over.
     disable_when_idle: bool,
-    /// Step interrupt running (set by the board's timer, read by the logic).
-    pub running: bool,
+    config: RampConfig,
+    planner: Planner,
 }
 
 /// Why a motor command cannot be carried out.
@@ -77,10 +83,17 @@ pub enum MotionError {
 }
 
 impl Axis {
-    /// A motor without a planner yet, switched off, full-step mode, at phase 0.
+    /// A motor without a ramp yet ([`Planner::UNBUILT`], a zero ramp configuration), switched
+    /// off, full-step mode, at phase 0. Every byte is zero, so the firmware's `static` of the
+    /// axes costs no program memory.
     pub const NEW: Self = Self {
-        planner: None,
-        config: DEFAULT_RAMP,
+        planner: Planner::UNBUILT,
+        config: RampConfig {
+            profile: RampProfile::Linear,
+            start_rate_sps: 0,
+            max_rate_sps: 0,
+            accel: 0,
+        },
         flags: MotorFlags(0),
         phase: 0,
         disable_when_idle: false,
@@ -113,16 +126,37 @@ impl Axis {
         Planner::try_new(Self::params(config)).map_err(MotionError::BadRamp)
     }
 
-    /// Installs a planner built by [`Axis::plan`] from `config`, keeping the position.
+    /// Builds the planner of `config` in place, keeping the position, and remembers `kept` as
+    /// the motor's ramp (slow: do it outside the step interrupt's lock, see
+    /// [`crate::board::Motors::with_idle_axis`]). The axis is unchanged on an error.
     ///
     /// # Errors
-    /// [`MotionError::Moving`] while a move runs.
-    pub fn install(&mut self, mut planner: Planner, config: RampConfig) -> Result<(), MotionError> {
+    /// [`MotionError::Moving`] while a move runs (the parameters are not looked at then), else
+    /// [`MotionError::BadRamp`] for parameters the planner refuses.
+    pub fn configure(&mut self, config: &RampConfig, kept: RampConfig) -> Result<(), MotionError> {
         if self.is_moving() {
             return Err(MotionError::Moving);
         }
-        planner.set_position(self.position_steps());
-        self.planner = Some(planner);
+        let params = Self::params(config);
+        let position = self.position_steps();
+        self.planner.try_rebuild(params).map_err(MotionError::BadRamp)?;
+        self.planner.set_position(position);
+        self.config = kept;
+        Ok(())
+    }
+
+    /// Installs a copy of a planner built by [`Axis::plan`] from `config`, keeping the
+    /// position.
+    ///
+    /// # Errors
+    /// [`MotionError::Moving`] while a move runs.
+    pub fn install(&mut self, planner: &Planner, config: RampConfig) -> Result<(), MotionError> {
+        if self.is_moving() {
+            return Err(MotionError::Moving);
+        }
+        let position = self.position_steps();
+        self.planner = *planner;
+        self.planner.set_position(position);
         self.config = config;
         Ok(())
     }
@@ -130,19 +164,19 @@ impl Axis {
     /// Whether a move is running (a step is planned or the timer still steps).
     #[must_use]
     pub fn is_moving(&self) -> bool {
-        self.running || self.planner.as_ref().is_some_and(|p| !p.is_idle())
+        self.running || !self.planner.is_idle()
     }
 
     /// Steps the planner needs to reach its cruise rate from the start-stop rate.
     #[must_use]
     pub fn ramp_steps(&self) -> i32 {
-        self.planner.as_ref().map_or(0, |p| i32::from(p.ramp_steps()))
+        i32::from(self.planner.ramp_steps())
     }
 
     /// The present step rate, steps per second (0 standing).
     #[must_use]
     pub fn rate_sps(&self) -> u32 {
-        match self.planner.as_ref().and_then(Planner::current_interval_ticks) {
+        match self.planner.current_interval_ticks() {
             Some(interval) if interval > 0 => TIMER_HZ / u32::from(interval),
             _ => 0,
         }
@@ -151,7 +185,7 @@ impl Axis {
     /// Position in steps of the current mode.
     #[must_use]
     pub fn position_steps(&self) -> i32 {
-        self.planner.as_ref().map_or(0, Planner::position_steps)
+        self.planner.position_steps()
     }
 
     /// The driver's phase in half-steps (0 = home).
@@ -164,6 +198,12 @@ impl Axis {
     #[must_use]
     pub const fn half_step(&self) -> bool {
         self.flags.contains(MotorFlags::HALF_STEP)
+    }
+
+    /// A driver fault is latched.
+    #[must_use]
+    pub const fn faulted(&self) -> bool {
+        self.flags.contains(MotorFlags::FAULT)
     }
 
     /// The driver is enabled.
@@ -195,8 +235,7 @@ impl Axis {
     /// is over (the interrupt then stops). Constant time: the planner's walk and a phase
     /// update.
     pub fn next_step(&mut self) -> Option<StepOut> {
-        let step = self.planner.as_mut()?.next_interval();
-        match step {
+        match self.planner.next_interval() {
             Some(step) => {
                 self.advance_phase(step.direction);
                 Some(StepOut {
@@ -222,17 +261,13 @@ impl Axis {
         }
         self.disable_when_idle = false;
         self.flags = self.flags.with(MotorFlags::ENABLED, true);
-        if let Some(planner) = self.planner.as_mut() {
-            planner.move_to(target_steps);
-        }
+        self.planner.move_to(target_steps);
         Ok(())
     }
 
     /// Decelerates to a stop.
     pub fn stop(&mut self) {
-        if let Some(planner) = self.planner.as_mut() {
-            planner.stop();
-        }
+        self.planner.stop();
     }
 
     /// One step in the set direction, outside the ramp (`m s`). Returns the phase after it.
@@ -251,14 +286,13 @@ impl Axis {
         } else {
             Direction::Backward
         };
-        let planner = self.planner.as_mut().ok_or(MotionError::BadRamp(PlanError::ZeroRate))?;
-        let position = planner.position_steps();
+        let position = self.planner.position_steps();
         let next = match direction {
             Direction::Forward => position.checked_add(1),
             Direction::Backward => position.checked_sub(1),
         }
         .ok_or(MotionError::OutOfRange)?;
-        planner.set_position(next);
+        self.planner.set_position(next);
         self.advance_phase(direction);
         Ok(StepOut { interval_ticks: 0, direction, phase: self.phase })
     }
@@ -288,9 +322,7 @@ impl Axis {
         let backward = i32::from(self.phase) / stride;
         let delta = if forward <= backward { forward } else { -backward };
         let target = self.position_steps().saturating_add(delta);
-        if let Some(planner) = self.planner.as_mut() {
-            planner.move_to(target);
-        }
+        self.planner.move_to(target);
         true
     }
 
@@ -321,13 +353,11 @@ impl Axis {
         }
         let position = self.position_steps();
         let converted = if half {
-            position.checked_mul(2).ok_or(MotionError::OutOfRange)?
+            position.checked_add(position).ok_or(MotionError::OutOfRange)?
         } else {
             position / 2
         };
-        if let Some(planner) = self.planner.as_mut() {
-            planner.set_position(converted);
-        }
+        self.planner.set_position(converted);
         self.flags = self.flags.with(MotorFlags::HALF_STEP, half);
         Ok(())
     }
@@ -340,18 +370,14 @@ impl Axis {
         if self.is_moving() {
             return Err(MotionError::Moving);
         }
-        if let Some(planner) = self.planner.as_mut() {
-            planner.set_position(0);
-        }
+        self.planner.set_position(0);
         Ok(())
     }
 
     /// Latches a driver fault: the motor stops at once and is switched off.
     pub fn latch_fault(&mut self) {
-        if let Some(planner) = self.planner.as_mut() {
-            let position = planner.position_steps();
-            planner.set_position(position);
-        }
+        let position = self.planner.position_steps();
+        self.planner.set_position(position);
         self.flags = self.flags.with(MotorFlags::FAULT, true).with(MotorFlags::ENABLED, false);
     }
 
@@ -359,7 +385,7 @@ impl Axis {
     /// wired.
     #[must_use]
     pub fn status(&self, home: Option<bool>) -> MotorStatus {
-        let planner = self.planner.as_ref();
+        let planner = &self.planner;
         let home = home.unwrap_or(self.phase == 0);
         MotorStatus {
             flags: self
@@ -368,8 +394,8 @@ impl Axis {
                 .with(MotorFlags::HOME, home),
             profile: self.config.profile,
             position_steps: self.position_steps(),
-            target_steps: planner.map_or(0, Planner::target_steps),
-            interval_ticks: planner.and_then(Planner::current_interval_ticks).unwrap_or(0),
+            target_steps: planner.target_steps(),
+            interval_ticks: planner.current_interval_ticks().unwrap_or(0),
         }
     }
 }
@@ -378,29 +404,47 @@ impl Axis {
 /// `steps_per_rev` steps per head revolution; `None` beyond `i32`.
 ///
 /// # Rounding
-/// Half up. Exact: `steps_per_rev · angle` is formed in `i64` only for the division; the
-/// divisor 36 000 makes this a handful of 32-bit operations for the common range.
+/// Half up. Exact in 32-bit arithmetic: the ratio is reduced by its gcd first.
 #[must_use]
+#[inline(never)]
 pub fn steps_from_cdeg(angle_cdeg: i32, steps_per_rev: u32) -> Option<i32> {
     // steps = angle · S / 36000, reduced: S / 36000 = (S / g) / (36000 / g).
     let g = gcd(steps_per_rev, 36_000);
-    let numerator = i32::try_from(steps_per_rev / g).ok()?;
-    let denominator = i32::try_from(36_000 / g).ok()?;
-    let scaled = angle_cdeg.checked_mul(numerator)?;
-    // floor((2·scaled + d) / (2·d)): half up.
-    let twice = scaled.checked_mul(2)?.checked_add(denominator)?;
-    Some(twice.div_euclid(denominator.checked_mul(2)?))
+    scale_round(angle_cdeg, steps_per_rev / g, 36_000 / g)
 }
 
 /// The head angle of `steps`, rounded to the nearest hundredth of a degree (halves up).
 #[must_use]
+#[inline(never)]
 pub fn cdeg_from_steps(steps: i32, steps_per_rev: u32) -> Option<i32> {
     let g = gcd(steps_per_rev, 36_000);
-    let numerator = i32::try_from(36_000 / g).ok()?;
-    let denominator = i32::try_from(steps_per_rev / g).ok()?;
-    let scaled = steps.checked_mul(numerator)?;
-    let twice = scaled.checked_mul(2)?.checked_add(denominator)?;
-    Some(twice.div_euclid(denominator.checked_mul(2)?))
+    scale_round(steps, 36_000 / g, steps_per_rev / g)
+}
+
+/// `value · numerator / denominator` rounded half up, `floor((2·v·n + d) / (2·d))`; `None`
+/// when `2·v·n + d` (or either factor) does not fit `i32`, or `d` is 0.
+///
+/// # Overflow
+/// Checked against bounds instead of with a checked multiplication (which the AVR would run
+/// as a 0.5 KB library routine): for `v >= 0` the sum fits when `v <= (i32::MAX − d) / (2n)`,
+/// for `v < 0` when `|v| <= 2^30 / n` (then `2·v·n >= i32::MIN`, and adding `d > 0` moves
+/// towards zero).
+fn scale_round(value: i32, numerator: u32, denominator: u32) -> Option<i32> {
+    let numerator_i32 = i32::try_from(numerator).ok()?;
+    let denominator_i32 = i32::try_from(denominator).ok()?;
+    let fits = if value >= 0 {
+        // A zero numerator makes any value fit.
+        (i32::MAX.unsigned_abs() - denominator)
+            .checked_div(numerator.checked_add(numerator)?)
+            .is_none_or(|bound| value.unsigned_abs() <= bound)
+    } else {
+        (1u32 << 30).checked_div(numerator).is_none_or(|bound| value.unsigned_abs() <= bound)
+    };
+    if !fits {
+        return None;
+    }
+    let twice = value.wrapping_mul(numerator_i32).wrapping_mul(2).wrapping_add(denominator_i32);
+    twice.checked_div_euclid(denominator_i32.checked_add(denominator_i32)?)
 }
 
 const fn gcd(mut a: u32, mut b: u32) -> u32 {
@@ -431,7 +475,7 @@ mod tests {
     #[test]
     fn disable_should_home_the_phase_first() {
         let mut axis = Axis::NEW;
-        axis.install(Axis::plan(&DEFAULT_RAMP).unwrap(), DEFAULT_RAMP).unwrap();
+        axis.install(&Axis::plan(&DEFAULT_RAMP).unwrap(), DEFAULT_RAMP).unwrap();
         axis.enable();
         axis.set_right(true);
         for _ in 0..3 {

@@ -47,6 +47,17 @@ pub const DEFAULT_CONFIG: ScanConfig = ScanConfig {
     grid: GridKind::Occupancy,
 };
 
+/// The zero configuration of [`Scan::UNSET`] (a placeholder; not a valid one).
+const NO_CONFIG: ScanConfig = ScanConfig {
+    range_cdeg: 0,
+    step_cdeg: 0,
+    start_cdeg: 0,
+    cell_mm: 0,
+    samples: 0,
+    mode: ScanMode::StepAndMeasure,
+    grid: GridKind::Occupancy,
+};
+
 /// The EEPROM address of sample `index`.
 #[must_use]
 pub const fn sample_address(index: u16) -> u16 {
@@ -154,6 +165,19 @@ pub struct Scan {
 }
 
 impl Scan {
+    /// No scan and no configuration yet (every byte zero); the module sets
+    /// [`DEFAULT_CONFIG`] when it starts.
+    pub const UNSET: Self = Self {
+        config: NO_CONFIG,
+        taken_with: NO_CONFIG,
+        phase: Phase::Idle,
+        stored: 0,
+        started_ms: 0,
+        last_ms: 0,
+        sequence: 0,
+        available: false,
+    };
+
     /// No scan yet, the default configuration.
     pub const NEW: Self = Self {
         config: DEFAULT_CONFIG,

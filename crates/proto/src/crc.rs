@@ -37,7 +37,7 @@ impl Crc16 {
     /// Feeds one byte.
     pub const fn update_byte(&mut self, byte: u8) {
         let mut state = self.state ^ ((byte as u16) << 8);
-        let mut bit = 0;
+        let mut bit: u8 = 0;
         while bit < 8 {
             state = if state & 0x8000 != 0 { (state << 1) ^ Self::POLYNOMIAL } else { state << 1 };
             bit += 1;
@@ -45,7 +45,8 @@ impl Crc16 {
         self.state = state;
     }
 
-    /// Feeds a slice of bytes.
+    /// Feeds a slice of bytes (one routine for every caller: the firmware has several).
+    #[inline(never)]
     pub fn update(&mut self, bytes: &[u8]) {
         for &byte in bytes {
             self.update_byte(byte);

@@ -276,14 +276,27 @@ impl<'a> ResponseFrame<'a> {
                 }
                 body_start + payload_len
             }
-            Err(reply) => {
-                writer.u8(reply.code.to_byte())?;
-                writer.u8(reply.detail)?;
-                writer.len()
-            }
+            Err(reply) => return emit_error(buffer, self.seq, self.op, *reply),
         };
         append_crc(buffer, len)
     }
+}
+
+/// Writes the raw error response `reply` to request `seq`/`op` ([protocol §2.3](../../../docs/protocol.md#23-status-codes)):
+/// the bytes [`ResponseFrame::emit`] writes for `Err(reply)`, without the message codecs.
+/// Returns the frame's length.
+///
+/// # Errors
+/// [`BufferTooSmall`] when `buffer` cannot hold the frame.
+pub fn emit_error(
+    buffer: &mut [u8],
+    seq: u8,
+    op: u8,
+    reply: ErrorReply,
+) -> Result<usize, BufferTooSmall> {
+    let header = buffer.get_mut(..4).ok_or(BufferTooSmall)?;
+    header.copy_from_slice(&[seq, op | RESPONSE_BIT, reply.code.to_byte(), reply.detail]);
+    append_crc(buffer, 4)
 }
 
 /// Completes a successful response whose payload is already in `buffer` at bytes

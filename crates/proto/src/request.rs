@@ -4,7 +4,7 @@
 //! table (seed Table 17: `a n`, `b n`, `e`, `m`/`n` + `a e h l r s v`) keep their bytes; the
 //! extensions use further lower-case ASCII letters.
 
-use crate::wire::{BufferTooSmall, Reader, Writer};
+use crate::wire::{BufferTooSmall, Fields, Writer, head_mut, put_u16};
 use crate::{ErrorCode, ErrorReply};
 
 /// Opcode bytes ([protocol §3.1](../../../docs/protocol.md#31-opcode-table)).
@@ -314,51 +314,54 @@ impl ScanConfig {
     /// The most samples per angle.
     pub const MAX_SAMPLES: u8 = 15;
 
-    fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
-        let at = reader.index();
-        let range_cdeg = reader.u16()?;
-        if range_cdeg == 0 || range_cdeg > 36000 {
-            return Err(ErrorReply::bad_argument(at));
-        }
-        let at = reader.index();
-        let step_cdeg = reader.u16()?;
-        if step_cdeg == 0 || step_cdeg > range_cdeg {
-            return Err(ErrorReply::bad_argument(at));
-        }
-        let at = reader.index();
-        let start_cdeg = reader.i16()?;
-        if !(-18000..=18000).contains(&start_cdeg) {
-            return Err(ErrorReply::bad_argument(at));
-        }
-        let at = reader.index();
-        let cell_mm = reader.u16()?;
-        if cell_mm == 0 {
-            return Err(ErrorReply::bad_argument(at));
-        }
-        let at = reader.index();
-        let samples = reader.u8()?;
-        if samples == 0 || samples > Self::MAX_SAMPLES {
-            return Err(ErrorReply::bad_argument(at));
-        }
-        let at = reader.index();
-        let mode = match reader.u8()? {
+    fn parse(fields: &mut Fields<'_>) -> Self {
+        let at = fields.index();
+        let range_cdeg = fields.u16();
+        fields.check(range_cdeg != 0 && range_cdeg <= 36000, at);
+        let at = fields.index();
+        let step_cdeg = fields.u16();
+        fields.check(step_cdeg != 0 && step_cdeg <= range_cdeg, at);
+        let at = fields.index();
+        let start_cdeg = fields.i16();
+        fields.check((-18000..=18000).contains(&start_cdeg), at);
+        let at = fields.index();
+        let cell_mm = fields.u16();
+        fields.check(cell_mm != 0, at);
+        let at = fields.index();
+        let samples = fields.u8();
+        fields.check(samples != 0 && samples <= Self::MAX_SAMPLES, at);
+        let at = fields.index();
+        let mode = match fields.u8() {
             0 => ScanMode::StepAndMeasure,
             1 => ScanMode::Continuous,
-            _ => return Err(ErrorReply::bad_argument(at)),
+            _ => {
+                fields.check(false, at);
+                ScanMode::StepAndMeasure
+            }
         };
-        let at = reader.index();
-        let grid = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
-        Ok(Self { range_cdeg, step_cdeg, start_cdeg, cell_mm, samples, mode, grid })
+        let at = fields.index();
+        let grid = GridKind::from_byte(fields.u8()).unwrap_or_else(|| {
+            fields.check(false, at);
+            GridKind::Occupancy
+        });
+        Self { range_cdeg, step_cdeg, start_cdeg, cell_mm, samples, mode, grid }
     }
 
-    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
-        writer.u16(self.range_cdeg)?;
-        writer.u16(self.step_cdeg)?;
-        writer.i16(self.start_cdeg)?;
-        writer.u16(self.cell_mm)?;
-        writer.u8(self.samples)?;
-        writer.u8(self.mode as u8)?;
-        writer.u8(self.grid as u8)
+    /// Writes the configuration ([protocol §3.3](../../../docs/protocol.md#33-scan-configuration-c)),
+    /// as `c` carries it and its response echoes it; returns its length, [`ScanConfig::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        put_u16(out, 0, self.range_cdeg);
+        put_u16(out, 2, self.step_cdeg);
+        out[4..6].copy_from_slice(&self.start_cdeg.to_le_bytes());
+        put_u16(out, 6, self.cell_mm);
+        out[8] = self.samples;
+        out[9] = self.mode as u8;
+        out[10] = self.grid as u8;
+        Ok(Self::LEN)
     }
 
     /// The number of measurements: `Δφ/Δε + 1` (both ends included), or `Δφ/Δε` for a full
@@ -518,92 +521,88 @@ impl<'a> Request<'a> {
     /// [`ErrorCode::BadArgument`], with the index of the first bad argument byte as detail
     /// (the argument count when one is missing or left over), otherwise.
     pub fn parse(op: u8, args: &'a [u8]) -> Result<Self, ErrorReply> {
-        let mut reader = Reader::new(args);
+        let mut fields = Fields::new(args);
+        let f = &mut fields;
         let request = match op {
-            opcode::ADC => Self::Adc(sensor(&mut reader)?),
-            opcode::DISTANCE => Self::Distance(sensor(&mut reader)?),
+            opcode::ADC => Self::Adc(sensor(f)),
+            opcode::DISTANCE => Self::Distance(sensor(f)),
             opcode::ALL_ADC => Self::AllAdc,
             opcode::ALL_DISTANCES => Self::AllDistances,
             opcode::SCAN => Self::Scan,
-            opcode::MOTOR_1 => Self::Motor(MotorId::One, motor_command(&mut reader)?),
-            opcode::MOTOR_2 => Self::Motor(MotorId::Two, motor_command(&mut reader)?),
+            opcode::MOTOR_1 => Self::Motor(MotorId::One, motor_command(f)),
+            opcode::MOTOR_2 => Self::Motor(MotorId::Two, motor_command(f)),
             opcode::STATUS => Self::Status,
             opcode::FAULTS => Self::Faults,
-            opcode::SCAN_CONFIG if reader.is_empty() => Self::GetScanConfig,
-            opcode::SCAN_CONFIG => Self::SetScanConfig(ScanConfig::parse(&mut reader)?),
-            opcode::RANGES => Self::Ranges { first: reader.u16()? },
+            opcode::SCAN_CONFIG if f.is_empty() => Self::GetScanConfig,
+            opcode::SCAN_CONFIG => Self::SetScanConfig(ScanConfig::parse(f)),
+            opcode::RANGES => Self::Ranges { first: f.u16() },
             opcode::GRID => {
-                let at = reader.index();
-                let kind = GridKind::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
-                Self::Grid { kind, offset: reader.u16()? }
+                let at = f.index();
+                let kind = GridKind::from_byte(f.u8()).unwrap_or_else(|| {
+                    f.check(false, at);
+                    GridKind::Occupancy
+                });
+                Self::Grid { kind, offset: f.u16() }
             }
             opcode::EEPROM_READ => {
-                let address = reader.u16()?;
-                let at = reader.index();
-                let len = reader.u8()?;
-                if len == 0 || len > EEPROM_READ_MAX {
-                    return Err(ErrorReply::bad_argument(at));
-                }
+                let address = f.u16();
+                let at = f.index();
+                let len = f.u8();
+                f.check(len != 0 && len <= EEPROM_READ_MAX, at);
                 Self::EepromRead { address, len }
             }
             opcode::UNLOCK => {
-                if reader.take::<4>()? != UNLOCK_KEY {
-                    return Err(ErrorReply::bad_argument(0));
-                }
+                let key = f.u32().to_le_bytes();
+                f.check(key == UNLOCK_KEY, 0);
                 Self::Unlock
             }
             opcode::EEPROM_WRITE => {
-                let address = reader.u16()?;
-                let at = reader.index();
-                let data = reader.rest();
-                if data.is_empty() || data.len() > EEPROM_WRITE_MAX {
-                    return Err(ErrorReply::bad_argument(at));
-                }
+                let address = f.u16();
+                let at = f.index();
+                let data = f.rest();
+                f.check(!data.is_empty() && data.len() <= EEPROM_WRITE_MAX, at);
                 Self::EepromWrite { address, data }
             }
             opcode::COMMIT_IMAGE => {
-                let at = reader.index();
-                let bank = reader.u8()?;
-                if bank >= IMAGE_BANKS {
-                    return Err(ErrorReply::bad_argument(at));
-                }
-                let model = reader.u8()?;
-                let at = reader.index();
-                let inputs = reader.u32()?;
-                if inputs == 0 {
-                    return Err(ErrorReply::bad_argument(at));
-                }
-                let at = reader.index();
-                let flags = reader.u8()?;
-                if flags & !COMMIT_CHANGE_MODEL != 0 {
-                    return Err(ErrorReply::bad_argument(at));
-                }
+                let at = f.index();
+                let bank = f.u8();
+                f.check(bank < IMAGE_BANKS, at);
+                let model = f.u8();
+                let at = f.index();
+                let inputs = f.u32();
+                f.check(inputs != 0, at);
+                let at = f.index();
+                let flags = f.u8();
+                f.check(flags & !COMMIT_CHANGE_MODEL == 0, at);
                 Self::CommitImage { bank, model, inputs, flags }
             }
-            opcode::POWER => Self::Power(match reader.is_empty() {
+            opcode::POWER => Self::Power(match f.is_empty() {
                 true => PowerCommand::Query,
-                false => match reader.u8()? {
+                false => match f.u8() {
                     0 => PowerCommand::AllOff,
                     b'd' => PowerCommand::Drive,
-                    byte => PowerCommand::Sensor(
-                        SensorId::from_wire(byte).ok_or(ErrorReply::bad_argument(0))?,
-                    ),
+                    byte => PowerCommand::Sensor(SensorId::from_wire(byte).unwrap_or_else(|| {
+                        f.check(false, 0);
+                        SensorId::HEAD
+                    })),
                 },
             }),
             opcode::OPTION => {
-                let key = reader.u8()?;
-                Self::Option(match (key, reader.is_empty()) {
+                let key = f.u8();
+                Self::Option(match (key, f.is_empty()) {
                     (option_key::SAVE, true) => OptionCommand::Save,
-                    (option_key::SAVE, false) => return Err(ErrorReply::bad_argument(1)),
+                    (option_key::SAVE, false) => {
+                        f.check(false, 1);
+                        OptionCommand::Save
+                    }
                     (key, true) => OptionCommand::Get { key },
-                    (key, false) => OptionCommand::Set { key, value: reader.u16()? },
+                    (key, false) => OptionCommand::Set { key, value: f.u16() },
                 })
             }
             opcode::RESET => Self::Reset,
             other => return Err(ErrorReply::new(ErrorCode::UnknownOpcode, other)),
         };
-        reader.finish()?;
-        Ok(request)
+        fields.finish(request)
     }
 
     /// Writes the opcode and the arguments; returns the number of bytes written.
@@ -636,7 +635,11 @@ impl<'a> Request<'a> {
                     _ => {}
                 }
             }
-            Self::SetScanConfig(config) => config.emit(&mut writer)?,
+            Self::SetScanConfig(config) => {
+                let mut bytes = [0u8; ScanConfig::LEN];
+                config.emit(&mut bytes)?;
+                writer.bytes(&bytes)?;
+            }
             Self::Ranges { first } => writer.u16(first)?,
             Self::Grid { kind, offset } => {
                 writer.u8(kind as u8)?;
@@ -683,14 +686,17 @@ impl<'a> Request<'a> {
     }
 }
 
-fn sensor(reader: &mut Reader<'_>) -> Result<SensorId, ErrorReply> {
-    let at = reader.index();
-    SensorId::from_wire(reader.u8()?).ok_or(ErrorReply::bad_argument(at))
+fn sensor(fields: &mut Fields<'_>) -> SensorId {
+    let at = fields.index();
+    SensorId::from_wire(fields.u8()).unwrap_or_else(|| {
+        fields.check(false, at);
+        SensorId::HEAD
+    })
 }
 
-fn motor_command(reader: &mut Reader<'_>) -> Result<MotorCommand, ErrorReply> {
-    let code = reader.u8()?;
-    Ok(match code {
+fn motor_command(fields: &mut Fields<'_>) -> MotorCommand {
+    let code = fields.u8();
+    match code {
         b'a' => MotorCommand::Off,
         b'e' => MotorCommand::On,
         b'h' => MotorCommand::HalfStep,
@@ -698,22 +704,27 @@ fn motor_command(reader: &mut Reader<'_>) -> Result<MotorCommand, ErrorReply> {
         b'l' => MotorCommand::Left,
         b'r' => MotorCommand::Right,
         b's' => MotorCommand::Step,
-        b't' => MotorCommand::MoveTo { angle_cdeg: reader.i32()? },
-        b'g' => MotorCommand::GoTo { position_steps: reader.i32()? },
+        b't' => MotorCommand::MoveTo { angle_cdeg: fields.i32() },
+        b'g' => MotorCommand::GoTo { position_steps: fields.i32() },
         b'x' => MotorCommand::Stop,
         b'z' => MotorCommand::Zero,
         b'q' => MotorCommand::Query,
         b'c' => {
-            let at = reader.index();
-            let profile =
-                RampProfile::from_byte(reader.u8()?).ok_or(ErrorReply::bad_argument(at))?;
-            let start_rate_sps = reader.u16()?;
-            let max_rate_sps = reader.u16()?;
-            let accel = reader.u16()?;
+            let at = fields.index();
+            let profile = RampProfile::from_byte(fields.u8()).unwrap_or_else(|| {
+                fields.check(false, at);
+                RampProfile::Linear
+            });
+            let start_rate_sps = fields.u16();
+            let max_rate_sps = fields.u16();
+            let accel = fields.u16();
             MotorCommand::Configure(RampConfig { profile, start_rate_sps, max_rate_sps, accel })
         }
-        _ => return Err(ErrorReply::new(ErrorCode::UnknownOpcode, code)),
-    })
+        _ => {
+            fields.fail(ErrorReply::new(ErrorCode::UnknownOpcode, code));
+            MotorCommand::Query
+        }
+    }
 }
 
 #[cfg(test)]

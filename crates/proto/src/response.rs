@@ -4,7 +4,7 @@
 //! be decoded without knowing the request.
 
 use crate::request::{GridKind, RampProfile, SENSOR_COUNT, ScanConfig, ScanMode, opcode};
-use crate::wire::{BufferTooSmall, Reader, Writer};
+use crate::wire::{BufferTooSmall, Reader, Writer, head_mut, put_i32, put_u16, put_u32};
 use crate::{ErrorCode, ErrorReply};
 
 /// The microcontroller a firmware was built for.
@@ -338,18 +338,25 @@ impl Status {
         })
     }
 
-    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
-        writer.u8(self.protocol_version)?;
-        writer.bytes(&self.firmware_version)?;
-        writer.u8(self.mcu.to_byte())?;
-        writer.u8(self.state.to_byte())?;
-        writer.u8(self.reset_cause.0)?;
-        writer.u8(self.flags.0)?;
-        writer.u32(self.uptime_ms)?;
-        writer.u8(self.last_error)?;
-        writer.bytes(&self.slots.0)?;
-        writer.u16(self.scan_points)?;
-        writer.u32(self.scan_ms)
+    /// Writes the payload ([protocol §4.3](../../../docs/protocol.md#43-status-s)); returns
+    /// its length, [`Status::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        out[0] = self.protocol_version;
+        out[1..4].copy_from_slice(&self.firmware_version);
+        out[4] = self.mcu.to_byte();
+        out[5] = self.state.to_byte();
+        out[6] = self.reset_cause.0;
+        out[7] = self.flags.0;
+        put_u32(out, 8, self.uptime_ms);
+        out[12] = self.last_error;
+        out[13..29].copy_from_slice(&self.slots.0);
+        put_u16(out, 29, self.scan_points);
+        put_u32(out, 31, self.scan_ms);
+        Ok(Self::LEN)
     }
 }
 
@@ -410,15 +417,22 @@ impl FaultReport {
         })
     }
 
-    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
-        writer.u8(self.flags.0)?;
-        writer.u32(self.faulty_sensors)?;
-        writer.u16(self.frames_ok)?;
-        writer.u16(self.crc_errors)?;
-        writer.u16(self.malformed)?;
-        writer.u16(self.too_long)?;
-        writer.u16(self.rx_overruns)?;
-        writer.bytes(&self.last_error)
+    /// Writes the payload ([protocol §4.4](../../../docs/protocol.md#44-faults-f)); returns
+    /// its length, [`FaultReport::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        out[0] = self.flags.0;
+        put_u32(out, 1, self.faulty_sensors);
+        put_u16(out, 5, self.frames_ok);
+        put_u16(out, 7, self.crc_errors);
+        put_u16(out, 9, self.malformed);
+        put_u16(out, 11, self.too_long);
+        put_u16(out, 13, self.rx_overruns);
+        out[15..17].copy_from_slice(&self.last_error);
+        Ok(Self::LEN)
     }
 }
 
@@ -474,12 +488,19 @@ impl MotorStatus {
         })
     }
 
-    fn emit(&self, writer: &mut Writer<'_>) -> Result<(), BufferTooSmall> {
-        writer.u8(self.flags.0)?;
-        writer.u8(self.profile as u8)?;
-        writer.i32(self.position_steps)?;
-        writer.i32(self.target_steps)?;
-        writer.u16(self.interval_ticks)
+    /// Writes the payload ([protocol §4.6](../../../docs/protocol.md#46-motor-status));
+    /// returns its length, [`MotorStatus::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        out[0] = self.flags.0;
+        out[1] = self.profile as u8;
+        put_i32(out, 2, self.position_steps);
+        put_i32(out, 6, self.target_steps);
+        put_u16(out, 10, self.interval_ticks);
+        Ok(Self::LEN)
     }
 }
 
@@ -508,6 +529,24 @@ pub struct Distance {
     pub raw: u16,
     /// Conditions.
     pub quality: Quality,
+}
+
+impl Distance {
+    /// Wire length.
+    pub const LEN: usize = 5;
+
+    /// Writes the payload of `b` ([protocol §4.2](../../../docs/protocol.md#4-responses));
+    /// returns its length, [`Distance::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        put_u16(out, 0, self.distance_mm);
+        put_u16(out, 2, self.raw);
+        out[4] = self.quality.0;
+        Ok(Self::LEN)
+    }
 }
 
 /// One sample of a scan: angle, range and quality.
@@ -630,6 +669,24 @@ pub struct ScanStarted {
     pub seed_formula_ms: u32,
 }
 
+impl ScanStarted {
+    /// Wire length.
+    pub const LEN: usize = 10;
+
+    /// Writes the payload ([protocol §4.5](../../../docs/protocol.md#45-scan-e)); returns its
+    /// length, [`ScanStarted::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        put_u16(out, 0, self.points);
+        put_u32(out, 2, self.estimate_ms);
+        put_u32(out, 6, self.seed_formula_ms);
+        Ok(Self::LEN)
+    }
+}
+
 flags! {
     /// Powered parts in [`PowerStatus`].
     PowerFlags {
@@ -665,6 +722,22 @@ pub struct PowerStatus {
 impl PowerStatus {
     /// Wire length.
     pub const LEN: usize = 18;
+
+    /// Writes the payload ([protocol §4.9](../../../docs/protocol.md#49-power-p)); returns its
+    /// length, [`PowerStatus::LEN`].
+    ///
+    /// # Errors
+    /// [`BufferTooSmall`] when `buffer` is shorter.
+    pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        let out = head_mut::<{ Self::LEN }>(buffer)?;
+        out[0] = self.sensor;
+        out[1] = self.flags.0;
+        put_u32(out, 2, self.sensor_on_ms);
+        put_u32(out, 6, self.motor_1_on_ms);
+        put_u32(out, 10, self.motor_2_on_ms);
+        put_u32(out, 14, self.mcu_awake_ms);
+        Ok(Self::LEN)
+    }
 }
 
 /// 32 little-endian `u16` values, one per input (input 1 first), borrowed from the bytes that
@@ -829,32 +902,24 @@ impl<'a> Response<'a> {
     /// # Errors
     /// [`BufferTooSmall`] when `buffer` cannot hold it.
     pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
+        match *self {
+            Self::Adc { raw } => {
+                let out = head_mut::<2>(buffer)?;
+                put_u16(out, 0, raw);
+                return Ok(2);
+            }
+            Self::Distance(d) => return d.emit(buffer),
+            Self::ScanStarted(s) => return s.emit(buffer),
+            Self::Motor(m) => return m.emit(buffer),
+            Self::Status(s) => return s.emit(buffer),
+            Self::Faults(f) => return f.emit(buffer),
+            Self::ScanConfig(c) => return c.emit(buffer),
+            Self::Power(p) => return p.emit(buffer),
+            _ => {}
+        }
         let mut writer = Writer::new(buffer);
         match *self {
-            Self::Adc { raw } => writer.u16(raw)?,
-            Self::Distance(d) => {
-                writer.u16(d.distance_mm)?;
-                writer.u16(d.raw)?;
-                writer.u8(d.quality.0)?;
-            }
             Self::AllAdc(values) | Self::AllDistances(values) => writer.bytes(values.as_bytes())?,
-            Self::ScanStarted(s) => {
-                writer.u16(s.points)?;
-                writer.u32(s.estimate_ms)?;
-                writer.u32(s.seed_formula_ms)?;
-            }
-            Self::Motor(m) => m.emit(&mut writer)?,
-            Self::Status(s) => s.emit(&mut writer)?,
-            Self::Faults(f) => f.emit(&mut writer)?,
-            Self::ScanConfig(c) => {
-                writer.u16(c.range_cdeg)?;
-                writer.u16(c.step_cdeg)?;
-                writer.i16(c.start_cdeg)?;
-                writer.u16(c.cell_mm)?;
-                writer.u8(c.samples)?;
-                writer.u8(c.mode as u8)?;
-                writer.u8(c.grid as u8)?;
-            }
             Self::Ranges(chunk) => {
                 writer.u16(chunk.total)?;
                 writer.u16(chunk.first)?;
@@ -870,19 +935,19 @@ impl<'a> Response<'a> {
                 writer.bytes(g.data)?;
             }
             Self::EepromData(data) => writer.bytes(data)?,
-            Self::Done => {}
-            Self::Power(p) => {
-                writer.u8(p.sensor)?;
-                writer.u8(p.flags.0)?;
-                writer.u32(p.sensor_on_ms)?;
-                writer.u32(p.motor_1_on_ms)?;
-                writer.u32(p.motor_2_on_ms)?;
-                writer.u32(p.mcu_awake_ms)?;
-            }
             Self::OptionValue { key, value } => {
                 writer.u8(key)?;
                 writer.u16(value)?;
             }
+            Self::Done
+            | Self::Adc { .. }
+            | Self::Distance(_)
+            | Self::ScanStarted(_)
+            | Self::Motor(_)
+            | Self::Status(_)
+            | Self::Faults(_)
+            | Self::ScanConfig(_)
+            | Self::Power(_) => {}
         }
         Ok(writer.len())
     }

@@ -68,6 +68,100 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// Reads the fields of a request's arguments like [`Reader`], but remembers the first failure
+/// instead of returning it from every read: a missing field reads as 0, and [`Fields::finish`]
+/// reports the first failure (a missing field, a failed check, bytes left over). The errors
+/// and their detail bytes are those of a reader that stops at the first failure; the code is
+/// smaller, since no read branches.
+pub(crate) struct Fields<'a> {
+    bytes: &'a [u8],
+    position: usize,
+    error: Option<ErrorReply>,
+}
+
+impl<'a> Fields<'a> {
+    pub(crate) const fn new(bytes: &'a [u8]) -> Self {
+        Self { bytes, position: 0, error: None }
+    }
+
+    /// Index of the next byte, as a detail byte (saturated at 255).
+    pub(crate) fn index(&self) -> u8 {
+        u8::try_from(self.position).unwrap_or(u8::MAX)
+    }
+
+    pub(crate) fn is_empty(&self) -> bool {
+        self.position >= self.bytes.len()
+    }
+
+    /// Records `error` unless a failure is recorded already.
+    pub(crate) fn fail(&mut self, error: ErrorReply) {
+        if self.error.is_none() {
+            self.error = Some(error);
+        }
+    }
+
+    /// Records a bad argument at byte `at` unless `ok`.
+    pub(crate) fn check(&mut self, ok: bool, at: u8) {
+        if !ok {
+            self.fail(ErrorReply::bad_argument(at));
+        }
+    }
+
+    /// The next `len <= 4` bytes as a little-endian number; 0, and a bad argument at the
+    /// field's first byte recorded, when they are missing.
+    #[inline(never)]
+    fn word(&mut self, len: usize) -> u32 {
+        let mut word = [0u8; 4];
+        let end = self.position.saturating_add(len);
+        match (self.bytes.get(self.position..end), word.get_mut(..len)) {
+            (Some(field), Some(head)) if self.error.is_none() => {
+                head.copy_from_slice(field);
+                self.position = end;
+            }
+            _ => self.fail(ErrorReply::bad_argument(self.index())),
+        }
+        u32::from_le_bytes(word)
+    }
+
+    pub(crate) fn u8(&mut self) -> u8 {
+        self.word(1).to_le_bytes()[0]
+    }
+
+    pub(crate) fn u16(&mut self) -> u16 {
+        let [low, high, _, _] = self.word(2).to_le_bytes();
+        u16::from_le_bytes([low, high])
+    }
+
+    pub(crate) fn i16(&mut self) -> i16 {
+        let [low, high, _, _] = self.word(2).to_le_bytes();
+        i16::from_le_bytes([low, high])
+    }
+
+    pub(crate) fn u32(&mut self) -> u32 {
+        self.word(4)
+    }
+
+    pub(crate) fn i32(&mut self) -> i32 {
+        i32::from_le_bytes(self.word(4).to_le_bytes())
+    }
+
+    /// Everything not read yet.
+    pub(crate) fn rest(&mut self) -> &'a [u8] {
+        let rest = self.bytes.get(self.position..).unwrap_or(&[]);
+        self.position = self.bytes.len();
+        rest
+    }
+
+    /// `value`, or the first failure; bytes left over are a bad argument at the first of them.
+    pub(crate) fn finish<T>(self, value: T) -> Result<T, ErrorReply> {
+        match self.error {
+            Some(error) => Err(error),
+            None if !self.is_empty() => Err(ErrorReply::bad_argument(self.index())),
+            None => Ok(value),
+        }
+    }
+}
+
 /// The output buffer is too small for the message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BufferTooSmall;
@@ -79,6 +173,33 @@ impl core::fmt::Display for BufferTooSmall {
 }
 
 impl core::error::Error for BufferTooSmall {}
+
+/// The first `N` bytes of `buffer` as an array: a fixed-length message checks the length once
+/// and then writes its fields at constant positions.
+pub(crate) fn head_mut<const N: usize>(buffer: &mut [u8]) -> Result<&mut [u8; N], BufferTooSmall> {
+    buffer.get_mut(..N).and_then(|head| <&mut [u8; N]>::try_from(head).ok()).ok_or(BufferTooSmall)
+}
+
+/// Writes `value` little-endian at `at` of a fixed-length message.
+pub(crate) fn put_u16(out: &mut [u8], at: usize, value: u16) {
+    if let Some(field) = out.get_mut(at..at + 2) {
+        field.copy_from_slice(&value.to_le_bytes());
+    }
+}
+
+/// Writes `value` little-endian at `at` of a fixed-length message.
+pub(crate) fn put_u32(out: &mut [u8], at: usize, value: u32) {
+    if let Some(field) = out.get_mut(at..at + 4) {
+        field.copy_from_slice(&value.to_le_bytes());
+    }
+}
+
+/// Writes `value` little-endian at `at` of a fixed-length message.
+pub(crate) fn put_i32(out: &mut [u8], at: usize, value: i32) {
+    if let Some(field) = out.get_mut(at..at + 4) {
+        field.copy_from_slice(&value.to_le_bytes());
+    }
+}
 
 /// Writes fields into a buffer.
 pub(crate) struct Writer<'a> {
@@ -107,10 +228,6 @@ impl<'a> Writer<'a> {
     }
 
     pub(crate) fn u16(&mut self, value: u16) -> Result<(), BufferTooSmall> {
-        self.bytes(&value.to_le_bytes())
-    }
-
-    pub(crate) fn i16(&mut self, value: i16) -> Result<(), BufferTooSmall> {
         self.bytes(&value.to_le_bytes())
     }
 

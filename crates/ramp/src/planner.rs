@@ -211,43 +211,87 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// the crate docs for measured numbers). Not for an interrupt handler. A `const fn`: for
     /// constant parameters the compiler can build the planner instead.
     pub const fn try_new(params: Params) -> Result<Self, PlanError> {
-        let mut segments = [Segment { start: 0, quotient: 0, remainder: 0 }; POINTS];
-        let ends = match build(&params, &mut segments) {
+        let mut planner = Self::UNBUILT;
+        match planner.try_rebuild(params) {
+            Ok(()) => Ok(planner),
+            Err(error) => Err(error),
+        }
+    }
+
+    /// A planner without a table: every byte is zero, so a `static` holding one costs no
+    /// program memory on the AVR (it lands in `.bss`). It stands at position 0 and must get
+    /// its table from [`try_rebuild`](Self::try_rebuild) before the first move: its intervals
+    /// are all 0.
+    pub const UNBUILT: Self = Self {
+        phase: Phase::Rest,
+        segment: 0,
+        direction: Direction::Forward,
+        reverse: false,
+        phase_left: 0,
+        level: 0,
+        error: 0,
+        interval: 0,
+        last_interval: 0,
+        quotient: 0,
+        remainder: 0,
+        headroom: 0,
+        segment_start: 0,
+        segment_end: 0,
+        level_cap: 0,
+        start_interval: 0,
+        cruise_interval: 0,
+        accelerate_steps: 0,
+        decelerate_steps: 0,
+        last_point: 0,
+        cruise_steps: 0,
+        target: 0,
+        timer_hz: 0,
+        segments: [Segment { start: 0, quotient: 0, remainder: 0 }; POINTS],
+    };
+
+    /// [`try_new`](Self::try_new) in place: plans the table for `params` into `self`, which
+    /// then stands still at position 0. Nothing of the planner is moved or copied, which
+    /// matters on an MCU where a copy of its 119 bytes is a library call.
+    ///
+    /// # Errors
+    ///
+    /// As [`try_new`](Self::try_new); `self` is then unchanged.
+    pub const fn try_rebuild(&mut self, params: Params) -> Result<(), PlanError> {
+        let ends = match build(&params, &mut self.segments) {
             Ok(ends) => ends,
             Err(error) => return Err(error),
         };
         // build() writes the points 0 ..= last_point < POINTS; segment 0 is cached for the walk
         // (a flat table caches an empty one), with the accumulator at 0.
         let last_index = ends.last_point as usize;
-        let first = segments[0];
-        let last = if last_index < POINTS { segments[last_index].start } else { 0 };
-        let first_end = if last_index > 0 && POINTS > 1 { segments[1].start } else { first.start };
-        Ok(Self {
-            phase: Phase::Rest,
-            segment: 0,
-            direction: Direction::Forward,
-            reverse: false,
-            phase_left: 0,
-            level: 0,
-            error: 0,
-            interval: ends.start_interval,
-            last_interval: 0,
-            quotient: first.quotient,
-            remainder: first.remainder,
-            headroom: first_end.wrapping_sub(first.remainder),
-            segment_start: 0,
-            segment_end: first_end,
-            level_cap: last,
-            start_interval: ends.start_interval,
-            cruise_interval: ends.cruise_interval,
-            accelerate_steps: 0,
-            decelerate_steps: 0,
-            last_point: ends.last_point,
-            cruise_steps: 0,
-            target: 0,
-            timer_hz: params.timer_hz,
-            segments,
-        })
+        let first = self.segments[0];
+        let last = if last_index < POINTS { self.segments[last_index].start } else { 0 };
+        let first_end =
+            if last_index > 0 && POINTS > 1 { self.segments[1].start } else { first.start };
+        self.phase = Phase::Rest;
+        self.segment = 0;
+        self.direction = Direction::Forward;
+        self.reverse = false;
+        self.phase_left = 0;
+        self.level = 0;
+        self.error = 0;
+        self.interval = ends.start_interval;
+        self.last_interval = 0;
+        self.quotient = first.quotient;
+        self.remainder = first.remainder;
+        self.headroom = first_end.wrapping_sub(first.remainder);
+        self.segment_start = 0;
+        self.segment_end = first_end;
+        self.level_cap = last;
+        self.start_interval = ends.start_interval;
+        self.cruise_interval = ends.cruise_interval;
+        self.accelerate_steps = 0;
+        self.decelerate_steps = 0;
+        self.last_point = ends.last_point;
+        self.cruise_steps = 0;
+        self.target = 0;
+        self.timer_hz = params.timer_hz;
+        Ok(())
     }
 
     fn segment_at(&self, index: usize) -> Segment {

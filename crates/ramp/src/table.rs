@@ -201,7 +201,8 @@ impl Curve {
     }
 }
 
-/// Validates `params` and fills `segments` with the table.
+/// Validates `params` and fills `segments` with the table. Every check comes before the first
+/// write, so on an error `segments` is unchanged.
 ///
 /// # Errors
 ///
@@ -254,10 +255,7 @@ pub(crate) const fn build<const N: usize>(
     let cruise_interval = low_half(div_ceil(timer_hz, target_rate));
     // Until the curve is known to be longer than a step: flat, c_0 = c_s.
     let mut ends = Ends { start_interval, cruise_interval: start_interval, last_point: 0 };
-    segments[0] = Segment { start: 0, quotient: 0, remainder: 0 };
-    if start_interval == cruise_interval {
-        return Ok(ends);
-    }
+    let flat = start_interval == cruise_interval;
     // Twice the mean rate n̄ (< 2^22), J·256 = T·n̄·256 as (x, y, divisor) of x·y/divisor, and
     // the acceleration at the start. Rates are at most 2^20, so no operand overflows.
     let double_mean = start_rate.wrapping_add(target_rate);
@@ -276,10 +274,13 @@ pub(crate) const fn build<const N: usize>(
             (double_mean, (double_mean << 4, steepness, 25), start_acceleration)
         }
     };
-    let length_q8 = mul_div_floor(length.0, length.1, length.2);
+    // A flat table has no length to check.
+    let length_q8 = if flat { 0 } else { mul_div_floor(length.0, length.1, length.2) };
     if length_q8 >= 1 << 24 {
         return Err(PlanError::RampTooLong);
     }
+    // Every check is done: from here on the table is written.
+    segments[0] = Segment { start: 0, quotient: 0, remainder: 0 };
     let ramp_steps = high_half(length_q8 << 8);
     if ramp_steps == 0 {
         return Ok(ends);
