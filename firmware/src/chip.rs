@@ -47,11 +47,18 @@ pub const MCU: Mcu = Mcu::Atmega32;
 /// The CPU clock.
 pub const CPU_HZ: u32 = 16_000_000;
 
-fn peripherals() -> pac::Peripherals {
-    // SAFETY: the peripherals are zero-sized handles; each function below touches only its own
-    // registers, and the ones shared with an interrupt are only written before interrupts are
-    // enabled or inside a critical section by their single owner.
-    unsafe { pac::Peripherals::steal() }
+/// A peripheral's register block, straight from its address: `Peripherals::steal` would also
+/// set the PAC's "taken" flag, a store at every use.
+///
+/// SAFETY (of every use): each function below touches only its own registers, and the ones
+/// shared with an interrupt are only written before interrupts are enabled or inside a critical
+/// section by their single owner.
+macro_rules! reg {
+    ($peripheral:ident) => {{
+        #[allow(unused_unsafe)] // Reason: also expanded inside the `unsafe` blocks of `bits`.
+        let block = unsafe { &*pac::$peripheral::ptr() };
+        block
+    }};
 }
 
 // Bit positions shared by all three MCUs.
@@ -86,55 +93,52 @@ const _: () = {
 
 /// Sets the UART to 8N1 at [`BAUD`] with the receive interrupt on.
 pub fn uart_init() {
-    let dp = peripherals();
     let [high, low] = UBRR.to_be_bytes();
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.USART0.ubrr0.write(|w| w.bits(UBRR));
-        dp.USART0.ucsr0a.write(|w| w.bits(U2X));
-        dp.USART0.ucsr0c.write(|w| w.bits(UCSZ_8BIT));
-        dp.USART0.ucsr0b.write(|w| w.bits(RXCIE | RXEN | TXEN));
+        reg!(USART0).ubrr0.write(|w| w.bits(UBRR));
+        reg!(USART0).ucsr0a.write(|w| w.bits(U2X));
+        reg!(USART0).ucsr0c.write(|w| w.bits(UCSZ_8BIT));
+        reg!(USART0).ucsr0b.write(|w| w.bits(RXCIE | RXEN | TXEN));
         let _ = (high, low);
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         const URSEL: u8 = 1 << 7;
-        dp.USART.ubrrh().write(|w| w.bits(high & 0x0F));
-        dp.USART.ubrrl.write(|w| w.bits(low));
-        dp.USART.ucsra.write(|w| w.bits(U2X));
-        dp.USART.ucsrc().write(|w| w.bits(URSEL | UCSZ_8BIT));
-        dp.USART.ucsrb.write(|w| w.bits(RXCIE | RXEN | TXEN));
+        reg!(USART).ubrrh().write(|w| w.bits(high & 0x0F));
+        reg!(USART).ubrrl.write(|w| w.bits(low));
+        reg!(USART).ucsra.write(|w| w.bits(U2X));
+        reg!(USART).ucsrc().write(|w| w.bits(URSEL | UCSZ_8BIT));
+        reg!(USART).ucsrb.write(|w| w.bits(RXCIE | RXEN | TXEN));
     }
 }
 
 /// Waits until the transmit buffer is free, then sends `byte`.
 pub fn uart_write(byte: u8) {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     {
-        while dp.USART0.ucsr0a.read().bits() & UDRE == 0 {}
-        dp.USART0.udr0.write(|w| w.bits(byte));
+        while reg!(USART0).ucsr0a.read().bits() & UDRE == 0 {}
+        reg!(USART0).udr0.write(|w| w.bits(byte));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     {
-        while dp.USART.ucsra.read().bits() & UDRE == 0 {}
-        dp.USART.udr.write(|w| w.bits(byte));
+        while reg!(USART).ucsra.read().bits() & UDRE == 0 {}
+        reg!(USART).udr.write(|w| w.bits(byte));
     }
 }
 
 /// In the receive interrupt: the received byte, and whether a byte was lost before it (data
 /// overrun) or it arrived damaged (framing error).
 pub fn uart_take_received() -> Option<(u8, bool)> {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     let (status, data) = {
-        let status = dp.USART0.ucsr0a.read().bits();
-        (status, dp.USART0.udr0.read().bits())
+        let status = reg!(USART0).ucsr0a.read().bits();
+        (status, reg!(USART0).udr0.read().bits())
     };
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     let (status, data) = {
-        let status = dp.USART.ucsra.read().bits();
-        (status, dp.USART.udr.read().bits())
+        let status = reg!(USART).ucsra.read().bits();
+        (status, reg!(USART).udr.read().bits())
     };
     // The status must be read before the data register; RXC tells whether the data was valid.
     if status & RXC == 0 && status & DOR == 0 {
@@ -157,19 +161,18 @@ const TICK_COMPARE: u8 = {
 
 /// Starts the 1 ms tick interrupt.
 pub fn tick_timer_init() {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.TC0.tccr0a.write(|w| w.bits(1 << 1)); // WGM01: CTC
-        dp.TC0.ocr0a.write(|w| w.bits(TICK_COMPARE));
-        dp.TC0.tccr0b.write(|w| w.bits(0b011)); // CS0 = clk/64
-        dp.TC0.timsk0.write(|w| w.bits(1 << 1)); // OCIE0A
+        reg!(TC0).tccr0a.write(|w| w.bits(1 << 1)); // WGM01: CTC
+        reg!(TC0).ocr0a.write(|w| w.bits(TICK_COMPARE));
+        reg!(TC0).tccr0b.write(|w| w.bits(0b011)); // CS0 = clk/64
+        reg!(TC0).timsk0.write(|w| w.bits(1 << 1)); // OCIE0A
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
-        dp.TC0.ocr0.write(|w| w.bits(TICK_COMPARE));
-        dp.TC0.tccr0.write(|w| w.bits((1 << 3) | 0b011)); // WGM01: CTC, CS0 = clk/64
-        dp.TC0.timsk.modify(|r, w| w.bits(r.bits() | (1 << 1))); // OCIE0
+        reg!(TC0).ocr0.write(|w| w.bits(TICK_COMPARE));
+        reg!(TC0).tccr0.write(|w| w.bits((1 << 3) | 0b011)); // WGM01: CTC, CS0 = clk/64
+        reg!(TC0).timsk.modify(|r, w| w.bits(r.bits() | (1 << 1))); // OCIE0
     }
 }
 
@@ -177,17 +180,16 @@ pub fn tick_timer_init() {
 ///
 /// Must run first thing: after a watchdog reset the watchdog stays on until WDRF is cleared.
 pub fn take_reset_cause() -> u8 {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     let flags = {
-        let flags = dp.CPU.mcusr.read().bits();
-        unsafe { dp.CPU.mcusr.write(|w| w.bits(0)) };
+        let flags = reg!(CPU).mcusr.read().bits();
+        unsafe { reg!(CPU).mcusr.write(|w| w.bits(0)) };
         flags
     };
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     let flags = {
-        let flags = dp.CPU.mcucsr.read().bits();
-        unsafe { dp.CPU.mcucsr.write(|w| w.bits(0)) };
+        let flags = reg!(CPU).mcucsr.read().bits();
+        unsafe { reg!(CPU).mcucsr.write(|w| w.bits(0)) };
         flags
     };
     flags & 0x0F
@@ -201,7 +203,6 @@ pub const WATCHDOG_1S: u8 = 0b110;
 
 /// Turns the watchdog on in reset mode with prescaler code `prescaler`.
 pub fn watchdog_enable(prescaler: u8) {
-    let dp = peripherals();
     const WDE: u8 = 1 << 3;
     const WDCE: u8 = 1 << 4; // WDTOE on the ATmega16/32
     avr_device::interrupt::free(|_| {
@@ -209,13 +210,13 @@ pub fn watchdog_enable(prescaler: u8) {
         #[cfg(feature = "atmega328p")]
         unsafe {
             // Timed sequence: WDCE|WDE, then the new value within four cycles.
-            dp.WDT.wdtcsr.write(|w| w.bits(WDCE | WDE));
-            dp.WDT.wdtcsr.write(|w| w.bits(WDE | (prescaler & 0b111)));
+            reg!(WDT).wdtcsr.write(|w| w.bits(WDCE | WDE));
+            reg!(WDT).wdtcsr.write(|w| w.bits(WDE | (prescaler & 0b111)));
         }
         #[cfg(any(feature = "atmega16", feature = "atmega32"))]
         unsafe {
-            dp.WDT.wdtcr.write(|w| w.bits(WDCE | WDE));
-            dp.WDT.wdtcr.write(|w| w.bits(WDE | (prescaler & 0b111)));
+            reg!(WDT).wdtcr.write(|w| w.bits(WDCE | WDE));
+            reg!(WDT).wdtcr.write(|w| w.bits(WDE | (prescaler & 0b111)));
         }
         // Restart the count with the new period (simavr, like the hardware, times the period
         // from the last `wdr`).
@@ -255,39 +256,36 @@ const ADPS_128: u8 = 0b111;
 
 /// Enables the ADC.
 pub fn adc_init() {
-    let dp = peripherals();
     unsafe {
-        dp.ADC.admux.write(|w| w.bits(ADMUX_AVCC));
+        reg!(ADC).admux.write(|w| w.bits(ADMUX_AVCC));
         #[cfg(feature = "atmega328p")]
-        dp.ADC.adcsra.write(|w| w.bits(ADEN | ADPS_128));
+        reg!(ADC).adcsra.write(|w| w.bits(ADEN | ADPS_128));
         #[cfg(any(feature = "atmega16", feature = "atmega32"))]
-        dp.ADC.adcsra.write(|w| w.bits(ADEN | ADPS_128));
+        reg!(ADC).adcsra.write(|w| w.bits(ADEN | ADPS_128));
     }
 }
 
 /// One 10-bit conversion of `channel` (blocks ≈ 110 µs; bounded).
 pub fn adc_read(channel: u8) -> u16 {
-    let dp = peripherals();
     unsafe {
-        dp.ADC.admux.write(|w| w.bits(ADMUX_AVCC | (channel & 0x07)));
-        dp.ADC.adcsra.modify(|r, w| w.bits(r.bits() | ADSC));
+        reg!(ADC).admux.write(|w| w.bits(ADMUX_AVCC | (channel & 0x07)));
+        reg!(ADC).adcsra.modify(|r, w| w.bits(r.bits() | ADSC));
     }
     // 13 ADC clocks of 128 CPU clocks; poll with a bound (≈ 4× the conversion).
     let mut polls: u16 = 2000;
-    while dp.ADC.adcsra.read().bits() & ADSC != 0 && polls > 0 {
+    while reg!(ADC).adcsra.read().bits() & ADSC != 0 && polls > 0 {
         polls -= 1;
     }
-    dp.ADC.adc.read().bits()
+    reg!(ADC).adc.read().bits()
 }
 
 /// The 74HCT4514's address lines A0–A3: PD4–PD7 on the ATmega328P, PC2–PC5 on the ATmega16/32.
 /// Address 0 powers no sensor.
 pub fn power_init() {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_0000));
-        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b1111_0000));
+        reg!(PORTD).ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_0000));
+        reg!(PORTD).portd.modify(|r, w| w.bits(r.bits() & !0b1111_0000));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
@@ -295,26 +293,25 @@ pub fn power_init() {
         // cycles) so that they are plain I/O.
         const JTD: u8 = 1 << 7;
         avr_device::interrupt::free(|_| {
-            let flags = dp.CPU.mcucsr.read().bits();
-            dp.CPU.mcucsr.write(|w| w.bits(flags | JTD));
-            dp.CPU.mcucsr.write(|w| w.bits(flags | JTD));
+            let flags = reg!(CPU).mcucsr.read().bits();
+            reg!(CPU).mcucsr.write(|w| w.bits(flags | JTD));
+            reg!(CPU).mcucsr.write(|w| w.bits(flags | JTD));
         });
-        dp.PORTC.ddrc.modify(|r, w| w.bits(r.bits() | 0b0011_1100));
-        dp.PORTC.portc.modify(|r, w| w.bits(r.bits() & !0b0011_1100));
+        reg!(PORTC).ddrc.modify(|r, w| w.bits(r.bits() | 0b0011_1100));
+        reg!(PORTC).portc.modify(|r, w| w.bits(r.bits() & !0b0011_1100));
     }
 }
 
 /// Puts `address` (0 … 15) on the decoder.
 pub fn power_select(address: u8) {
-    let dp = peripherals();
     let address = address & 0x0F;
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.PORTD.portd.modify(|r, w| w.bits((r.bits() & !0b1111_0000) | address << 4));
+        reg!(PORTD).portd.modify(|r, w| w.bits((r.bits() & !0b1111_0000) | address << 4));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
-        dp.PORTC.portc.modify(|r, w| w.bits((r.bits() & !0b0011_1100) | address << 2));
+        reg!(PORTC).portc.modify(|r, w| w.bits((r.bits() & !0b0011_1100) | address << 2));
     }
 }
 
@@ -366,38 +363,36 @@ const COM1B_CLEAR: u8 = 0b10 << 4;
 
 /// Sets up Timer1 and the driver lines: STEP low, drivers disabled, RESET released.
 pub fn stepper_init() {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     unsafe {
         // Outputs: PB0 HALF1, PB1 STEP1, PB2 STEP2, PB3 HALF2, PB4 EN1, PB5 EN2; PD2/PD3 DIR.
-        dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !0b0011_1111));
-        dp.PORTB.ddrb.modify(|r, w| w.bits(r.bits() | 0b0011_1111));
-        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b0000_1100));
-        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b0000_1100));
-        dp.TC1.tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
-        dp.TC1.tccr1b.write(|w| w.bits(0b011)); // clk/64, normal mode
+        reg!(PORTB).portb.modify(|r, w| w.bits(r.bits() & !0b0011_1111));
+        reg!(PORTB).ddrb.modify(|r, w| w.bits(r.bits() | 0b0011_1111));
+        reg!(PORTD).portd.modify(|r, w| w.bits(r.bits() & !0b0000_1100));
+        reg!(PORTD).ddrd.modify(|r, w| w.bits(r.bits() | 0b0000_1100));
+        reg!(TC1).tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        reg!(TC1).tccr1b.write(|w| w.bits(0b011)); // clk/64, normal mode
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         // PD2/PD3 DIR, PD4/PD5 STEP, PD6/PD7 EN; PB0–PB5 HALF, RESET, current; PB6/PB7 fault in
         // with pull-ups; PC6/PC7 HOME in with pull-ups.
-        dp.PORTD.portd.modify(|r, w| w.bits(r.bits() & !0b1111_1100));
-        dp.PORTD.ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_1100));
-        dp.PORTB.portb.modify(|r, w| w.bits((r.bits() & !0b0011_0011) | 0b1100_1100));
-        dp.PORTB.ddrb.modify(|r, w| w.bits((r.bits() & !0b1100_0000) | 0b0011_1111));
-        dp.PORTC.portc.modify(|r, w| w.bits(r.bits() | 0b1100_0000));
-        dp.PORTC.ddrc.modify(|r, w| w.bits(r.bits() & !0b1100_0000));
-        dp.TC1.tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
-        dp.TC1.tccr1b.write(|w| w.bits(0b011));
+        reg!(PORTD).portd.modify(|r, w| w.bits(r.bits() & !0b1111_1100));
+        reg!(PORTD).ddrd.modify(|r, w| w.bits(r.bits() | 0b1111_1100));
+        reg!(PORTB).portb.modify(|r, w| w.bits((r.bits() & !0b0011_0011) | 0b1100_1100));
+        reg!(PORTB).ddrb.modify(|r, w| w.bits((r.bits() & !0b1100_0000) | 0b0011_1111));
+        reg!(PORTC).portc.modify(|r, w| w.bits(r.bits() | 0b1100_0000));
+        reg!(PORTC).ddrc.modify(|r, w| w.bits(r.bits() & !0b1100_0000));
+        reg!(TC1).tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        reg!(TC1).tccr1b.write(|w| w.bits(0b011));
     }
 }
 
 /// Sets motor `index`'s DIR line (high = clockwise).
 pub fn stepper_direction(index: usize, clockwise: bool) {
-    let dp = peripherals();
     let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
     unsafe {
-        dp.PORTD
+        reg!(PORTD)
             .portd
             .modify(|r, w| w.bits(if clockwise { r.bits() | bit } else { r.bits() & !bit }));
     }
@@ -406,8 +401,7 @@ pub fn stepper_direction(index: usize, clockwise: bool) {
 /// Schedules motor `index`'s next STEP edge `interval` ticks after its last one (`from_now`:
 /// after the timer's present count instead), and enables its compare interrupt.
 pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
-    let dp = peripherals();
-    let tc = &dp.TC1;
+    let tc = reg!(TC1);
     unsafe {
         if index == 0 {
             let base = if from_now { tc.tcnt1.read().bits() } else { tc.ocr1a.read().bits() };
@@ -437,20 +431,22 @@ pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
 
 /// Stops motor `index`'s compare interrupt.
 pub fn stepper_halt(index: usize) {
-    let dp = peripherals();
     unsafe {
         #[cfg(feature = "atmega328p")]
-        dp.TC1.timsk1.modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 1 } else { 1 << 2 })));
+        reg!(TC1)
+            .timsk1
+            .modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 1 } else { 1 << 2 })));
         #[cfg(any(feature = "atmega16", feature = "atmega32"))]
-        dp.TC1.timsk.modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 4 } else { 1 << 3 })));
+        reg!(TC1)
+            .timsk
+            .modify(|r, w| w.bits(r.bits() & !(if index == 0 { 1 << 4 } else { 1 << 3 })));
     }
 }
 
 /// Forces motor `index`'s STEP line to `high` at once (a forced compare in set or clear
 /// mode), leaving the line in "set on match" mode for the next scheduled step.
 pub fn stepper_force(index: usize, high: bool) {
-    let dp = peripherals();
-    let tc = &dp.TC1;
+    let tc = reg!(TC1);
     let (mask, set, clear) = if index == 0 {
         (COM1A_MASK, COM1A_SET, COM1A_CLEAR)
     } else {
@@ -477,20 +473,21 @@ pub fn stepper_force(index: usize, high: bool) {
 
 /// The driver's static inputs.
 pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_current: bool) {
-    let dp = peripherals();
     let put = |bits: u8, mask: u8, on: bool| if on { bits | mask } else { bits & !mask };
     #[cfg(feature = "atmega328p")]
     unsafe {
         let _ = reduced_current; // not wired on the ATmega328P
         let (enable, half) = if index == 0 { (1 << 4, 1 << 0) } else { (1 << 5, 1 << 3) };
-        dp.PORTB.portb.modify(|r, w| w.bits(put(put(r.bits(), enable, enabled), half, half_step)));
+        reg!(PORTB)
+            .portb
+            .modify(|r, w| w.bits(put(put(r.bits(), enable, enabled), half, half_step)));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         let enable = if index == 0 { 1 << 6 } else { 1 << 7 };
-        dp.PORTD.portd.modify(|r, w| w.bits(put(r.bits(), enable, enabled)));
+        reg!(PORTD).portd.modify(|r, w| w.bits(put(r.bits(), enable, enabled)));
         let (half, current) = if index == 0 { (1 << 0, 1 << 4) } else { (1 << 1, 1 << 5) };
-        dp.PORTB
+        reg!(PORTB)
             .portb
             .modify(|r, w| w.bits(put(put(r.bits(), half, half_step), current, reduced_current)));
     }
@@ -500,12 +497,11 @@ pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_curr
 pub fn stepper_reset(index: usize) {
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     {
-        let dp = peripherals();
         let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
         unsafe {
-            dp.PORTB.portb.modify(|r, w| w.bits(r.bits() & !bit));
+            reg!(PORTB).portb.modify(|r, w| w.bits(r.bits() & !bit));
             avr_device::asm::delay_cycles(32);
-            dp.PORTB.portb.modify(|r, w| w.bits(r.bits() | bit));
+            reg!(PORTB).portb.modify(|r, w| w.bits(r.bits() | bit));
         }
     }
     #[cfg(feature = "atmega328p")]
@@ -516,9 +512,8 @@ pub fn stepper_reset(index: usize) {
 pub fn stepper_home(index: usize) -> Option<bool> {
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     {
-        let dp = peripherals();
         let bit = if index == 0 { 1 << 6 } else { 1 << 7 };
-        Some(dp.PORTC.pinc.read().bits() & bit != 0)
+        Some(reg!(PORTC).pinc.read().bits() & bit != 0)
     }
     #[cfg(feature = "atmega328p")]
     {
@@ -531,9 +526,8 @@ pub fn stepper_home(index: usize) -> Option<bool> {
 pub fn stepper_fault(index: usize) -> bool {
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     {
-        let dp = peripherals();
         let bit = if index == 0 { 1 << 6 } else { 1 << 7 };
-        dp.PORTB.pinb.read().bits() & bit == 0
+        reg!(PORTB).pinb.read().bits() & bit == 0
     }
     #[cfg(feature = "atmega328p")]
     {
@@ -545,19 +539,18 @@ pub fn stepper_fault(index: usize) -> bool {
 /// Idle sleep until the next interrupt (SE and SM = idle in SMCR on the ATmega328P, in MCUCR on
 /// the ATmega16/32); the CPU stops, the timers, the UART and the TWI run on.
 pub fn idle() {
-    let dp = peripherals();
     #[cfg(feature = "atmega328p")]
     unsafe {
-        dp.CPU.smcr.write(|w| w.bits(1)); // SE, SM = 000 (idle)
+        reg!(CPU).smcr.write(|w| w.bits(1)); // SE, SM = 000 (idle)
         avr_device::asm::sleep();
-        dp.CPU.smcr.write(|w| w.bits(0));
+        reg!(CPU).smcr.write(|w| w.bits(0));
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         const SE: u8 = 1 << 6;
         const SM_MASK: u8 = 0b1011_0000;
-        dp.CPU.mcucr.modify(|r, w| w.bits((r.bits() & !SM_MASK) | SE));
+        reg!(CPU).mcucr.modify(|r, w| w.bits((r.bits() & !SM_MASK) | SE));
         avr_device::asm::sleep();
-        dp.CPU.mcucr.modify(|r, w| w.bits(r.bits() & !SE));
+        reg!(CPU).mcucr.modify(|r, w| w.bits(r.bits() & !SE));
     }
 }

@@ -51,7 +51,7 @@ unsafe fn axis(index: usize) -> &'static mut Axis {
 /// Called by motor `index`'s compare interrupt: the hardware has just raised its STEP line at
 /// the planned tick. Plans the next step, then ends the pulse (its width is this handler's
 /// run time, several microseconds, above the L297's and A4988's minimum).
-#[inline(always)]
+#[inline(never)]
 pub fn on_compare(index: usize) {
     // SAFETY: an interrupt handler runs with the interrupts off, and the main loop holds no
     // reference while the interrupts are on.

@@ -78,9 +78,9 @@ pub struct Twi {
     _private: (),
 }
 
-fn regs() -> pac::TWI {
+fn regs() -> &'static pac::twi::RegisterBlock {
     // SAFETY: the TWI registers are owned by this driver alone.
-    unsafe { pac::Peripherals::steal() }.TWI
+    unsafe { &*pac::TWI::ptr() }
 }
 
 impl Twi {
@@ -108,42 +108,59 @@ impl Twi {
         Ok(twi.twsr.read().bits() & 0xF8)
     }
 
+    /// One step of a transfer: clocks the TWI with `bits`, waits, and reads the status. The
+    /// codes `ok` and `also_ok` continue the transfer; `nack` and `also_nack` end it with
+    /// `nack_error`; arbitration lost and every other code end it too. (One routine for every
+    /// step keeps the driver small.)
+    #[inline(never)]
+    fn step(
+        &self,
+        bits: u8,
+        (ok, also_ok): (u8, u8),
+        (nack, also_nack): (u8, u8),
+        nack_error: TwiError,
+    ) -> Result<(), TwiError> {
+        self.control(bits);
+        let status = self.wait()?;
+        if status == ok || status == also_ok {
+            Ok(())
+        } else if status == nack || status == also_nack {
+            Err(nack_error)
+        } else if status == ARBITRATION_LOST {
+            Err(TwiError::ArbitrationLost)
+        } else {
+            Err(TwiError::Unexpected)
+        }
+    }
+
     fn start(&self, address_byte: u8, repeated: bool) -> Result<(), TwiError> {
-        self.control(TWINT | TWSTA);
-        match self.wait()? {
-            START => {}
-            REPEATED_START if repeated => {}
-            ARBITRATION_LOST => return Err(TwiError::ArbitrationLost),
-            _ => return Err(TwiError::Unexpected),
-        }
+        let restart = if repeated { REPEATED_START } else { START };
+        // No status of a START means "not acknowledged" (0xFF never occurs: the prescaler
+        // bits are masked).
+        self.step(TWINT | TWSTA, (START, restart), (0xFF, 0xFF), TwiError::Unexpected)?;
         regs().twdr.write(|w| w.bits(address_byte));
-        self.control(TWINT);
-        match self.wait()? {
-            MT_SLA_ACK | MR_SLA_ACK => Ok(()),
-            MT_SLA_NACK | MR_SLA_NACK => Err(TwiError::AddressNack),
-            ARBITRATION_LOST => Err(TwiError::ArbitrationLost),
-            _ => Err(TwiError::Unexpected),
-        }
+        self.step(
+            TWINT,
+            (MT_SLA_ACK, MR_SLA_ACK),
+            (MT_SLA_NACK, MR_SLA_NACK),
+            TwiError::AddressNack,
+        )
     }
 
     fn write_byte(&self, byte: u8) -> Result<(), TwiError> {
         regs().twdr.write(|w| w.bits(byte));
-        self.control(TWINT);
-        match self.wait()? {
-            MT_DATA_ACK => Ok(()),
-            MT_DATA_NACK => Err(TwiError::DataNack),
-            ARBITRATION_LOST => Err(TwiError::ArbitrationLost),
-            _ => Err(TwiError::Unexpected),
-        }
+        self.step(
+            TWINT,
+            (MT_DATA_ACK, MT_DATA_ACK),
+            (MT_DATA_NACK, MT_DATA_NACK),
+            TwiError::DataNack,
+        )
     }
 
     fn read_byte(&self, ack: bool) -> Result<u8, TwiError> {
-        self.control(if ack { TWINT | TWEA } else { TWINT });
-        match self.wait()? {
-            MR_DATA_ACK | MR_DATA_NACK => Ok(regs().twdr.read().bits()),
-            ARBITRATION_LOST => Err(TwiError::ArbitrationLost),
-            _ => Err(TwiError::Unexpected),
-        }
+        let bits = if ack { TWINT | TWEA } else { TWINT };
+        self.step(bits, (MR_DATA_ACK, MR_DATA_NACK), (0xFF, 0xFF), TwiError::Unexpected)?;
+        Ok(regs().twdr.read().bits())
     }
 
     fn stop(&self) {

@@ -312,11 +312,12 @@ pub fn write<E: EepromWrite>(eeprom: &mut E, address: u16, data: &[u8]) -> Resul
 pub fn read_directory<E: EepromRead>(
     eeprom: &mut E,
 ) -> Result<Option<(Directory, usize)>, E::Error> {
-    let mut first = [0_u8; directory::RECORD_BYTES];
-    let mut second = [0_u8; directory::RECORD_BYTES];
-    eeprom.read(layout::DIRECTORY[0], &mut first)?;
-    eeprom.read(layout::DIRECTORY[1], &mut second)?;
-    Ok(Directory::select(Directory::parse(&first), Directory::parse(&second)))
+    // One buffer for both records, parsed in turn (a small MCU's stack).
+    let mut record = [0_u8; directory::RECORD_BYTES];
+    eeprom.read(layout::DIRECTORY[0], &mut record)?;
+    let first = Directory::parse(&record);
+    eeprom.read(layout::DIRECTORY[1], &mut record)?;
+    Ok(Directory::select(first, Directory::parse(&record)))
 }
 
 /// Loads and checks the committed network image of sensor input `input` (1 ..= 32) into
@@ -420,13 +421,14 @@ pub fn commit_directory<E: EepromWrite>(
     Ok(*next)
 }
 
-/// Reads `expected.len()` bytes at `address` in 64-byte pieces and compares them.
+/// Reads `expected.len()` bytes at `address` in 16-byte pieces (a small MCU's stack) and
+/// compares them.
 fn verify<E: EepromRead>(
     eeprom: &mut E,
     address: u16,
     expected: &[u8],
 ) -> Result<(), UploadError<E::Error>> {
-    let mut chunk = [0_u8; layout::PAGE_BYTES as usize];
+    let mut chunk = [0_u8; 16];
     let mut at = address;
     for piece in expected.chunks(chunk.len()) {
         let read_back = chunk.get_mut(..piece.len()).ok_or(UploadError::VerifyFailed)?;

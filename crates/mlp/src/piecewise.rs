@@ -372,30 +372,23 @@ impl<const N: usize> PiecewiseLinear<N> {
 /// `slope.checked_mul(x)?.checked_add(intercept)` gives.
 ///
 /// # Overflow
-/// Checked on the magnitudes with 16-bit partial products, so that an AVR does not link its
-/// half-kilobyte checked 32-bit multiplication.
+/// The product's magnitude is bounded by one 32-bit division before it is formed (at most
+/// 2^31 for a negative product, 2^31 − 1 else), so that an AVR needs neither its
+/// half-kilobyte checked 32-bit multiplication nor a wide product.
 #[inline(never)]
 fn affine_i32(slope: i32, x: i32, intercept: i32) -> Option<i32> {
     let (a, b) = (slope.unsigned_abs(), x.unsigned_abs());
-    let (a_high, a_low) = (a >> 16, a & 0xFFFF);
-    let (b_high, b_low) = (b >> 16, b & 0xFFFF);
-    if a_high != 0 && b_high != 0 {
+    let negative = (slope < 0) != (x < 0);
+    let limit = if negative { 1u32 << 31 } else { (1u32 << 31).wrapping_sub(1) };
+    if limit.checked_div(a).is_some_and(|largest| b > largest) {
         return None;
     }
-    // At most one of the cross products is non-zero, and each is below 2^32.
-    let cross = a_high.wrapping_mul(b_low).wrapping_add(a_low.wrapping_mul(b_high));
-    if cross >> 16 != 0 {
-        return None;
-    }
-    let magnitude = a_low.wrapping_mul(b_low).checked_add(cross << 16)?;
-    let product = if (slope < 0) != (x < 0) {
-        // −2^31 is the most negative product.
-        if magnitude > 1 << 31 {
-            return None;
-        }
+    // |a·b| <= limit < 2^32: the product does not wrap, and its negation fits i32.
+    let magnitude = a.wrapping_mul(b);
+    let product = if negative {
         i32::from_ne_bytes(magnitude.to_ne_bytes()).wrapping_neg()
     } else {
-        i32::try_from(magnitude).ok()?
+        i32::from_ne_bytes(magnitude.to_ne_bytes())
     };
     product.checked_add(intercept)
 }

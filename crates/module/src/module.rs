@@ -264,12 +264,14 @@ fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mu
     match RequestFrame::parse(raw) {
         Ok(frame) => {
             count(&mut counters.frames_ok);
-            let crc = emr_proto::Frame::new_unchecked(raw).crc();
+            let view = emr_proto::Frame::new_unchecked(raw);
+            let crc = view.crc();
             if reply.answered == Some((frame.seq, crc)) {
                 // A retransmission: the response is still in the buffer (protocol §2.2).
                 return true;
             }
-            let op = frame.request.opcode();
+            // The request's opcode, as received (a parsed request's opcode is that byte).
+            let op = view.opcode();
             match state.execute(frame.request, board, reply.payload()) {
                 Ok(len) => reply.finish_in_place(frame.seq, op, len),
                 Err(error) => reply.build_error(&mut state.counters, frame.seq, op, error),
@@ -672,7 +674,15 @@ impl State {
         if self.unlocked_until_ms.is_none() {
             return Err(ErrorReply::new(ErrorCode::Locked, 0));
         }
-        let (directory, page) = self.directory.unwrap_or((Directory::EMPTY, 1));
+        let (directory, page) = match &self.directory {
+            Some(current) => *current,
+            // No directory yet: start from an empty one, written to the first page. Filled at
+            // run time (a constant of it would sit in SRAM on the AVR).
+            None => {
+                let slots = [emr_eeprom::directory::NO_BANK; SENSOR_COUNT as usize];
+                (Directory { generation: 0, slots, active_copy: 0, present: 0 }, 1)
+            }
+        };
         let copy = directory.inactive_copy(bank);
         let (_, header) = Converter::check(&mut Eeprom::new(board.bus()), bank, copy).map_err(
             |fault| match fault {
@@ -839,6 +849,31 @@ const fn motor_fault_source(motor: MotorId) -> u8 {
     }
 }
 
+/// Steps per head revolution of motor 1 in its current mode.
+fn head_steps_per_rev<B: Board>(board: &mut B) -> u32 {
+    let half = board.with_axis(MotorId::One, |a| a.half_step());
+    if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV }
+}
+
+/// The head position of `angle_cdeg` in motor 1's current mode (0 beyond `i32`).
+#[inline(never)]
+fn head_steps<B: Board>(board: &mut B, angle_cdeg: i32) -> i32 {
+    steps_from_cdeg(angle_cdeg, head_steps_per_rev(board)).unwrap_or(0)
+}
+
+/// Turns the head (motor 1) to `target_steps` with its ramp (a faulted motor stays).
+#[inline(never)]
+fn head_move<B: Board>(board: &mut B, target_steps: i32) {
+    let _ = board.with_axis(MotorId::One, |axis| axis.move_to(target_steps));
+    board.start_steps(MotorId::One);
+}
+
+/// Turns the head to `angle_cdeg` ([`head_steps`], [`head_move`]).
+fn head_move_to_cdeg<B: Board>(board: &mut B, angle_cdeg: i32) {
+    let target = head_steps(board, angle_cdeg);
+    head_move(board, target);
+}
+
 /// The requests a running scan does not refuse as busy (protocol §3.1).
 fn allowed_while_scanning(request: &Request<'_>) -> bool {
     matches!(
@@ -873,12 +908,6 @@ impl State {
         Ok(())
     }
 
-    /// Steps per head revolution of motor 1 in its current mode.
-    fn head_steps_per_rev<B: Board>(board: &mut B) -> u32 {
-        let half = board.with_axis(MotorId::One, |a| a.half_step());
-        if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV }
-    }
-
     /// `e`: starts a scan with the configuration in force (protocol §3.4).
     #[inline(never)]
     fn start_scan<B: Board>(
@@ -890,7 +919,7 @@ impl State {
         if board.with_axis(MotorId::One, |a| a.is_moving()) {
             return Err(ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1));
         }
-        let per_rev = Self::head_steps_per_rev(board);
+        let per_rev = head_steps_per_rev(board);
         let model = self.head_model();
         let start = steps_from_cdeg(i32::from(config.start_cdeg), per_rev)
             .ok_or(ErrorReply::bad_argument(4))?;
@@ -949,10 +978,14 @@ impl State {
     /// Advances a running scan; called every turn of the main loop.
     #[inline(never)]
     fn scan_tick<B: Board>(&mut self, board: &mut B) {
+        if matches!(self.scan.phase, Phase::Idle) {
+            return;
+        }
         let now = board.now_ms();
         let config = self.scan.taken_with;
         let standing = !board.with_axis(MotorId::One, |a| a.is_moving());
         let model = self.head_model();
+        let settled = |now: u32| now.wrapping_add(u32::from(scan::settle_ms(model)));
         self.scan.phase = match self.scan.phase {
             Phase::Idle => return,
             Phase::ToStart if !standing => return,
@@ -960,37 +993,27 @@ impl State {
                 // The acquisition starts: the scan time counts from here (docs/scanning.md).
                 self.scan.started_ms = now;
                 match config.mode {
-                    emr_proto::ScanMode::StepAndMeasure => Phase::Settling {
-                        index: 0,
-                        until_ms: now.wrapping_add(u32::from(scan::settle_ms(model))),
-                    },
+                    emr_proto::ScanMode::StepAndMeasure => {
+                        Phase::Settling { index: 0, until_ms: settled(now) }
+                    }
                     emr_proto::ScanMode::Continuous => {
-                        let per_rev = Self::head_steps_per_rev(board);
-                        let end = steps_from_cdeg(self.scan.point_cdeg(config.points()), per_rev)
-                            .unwrap_or(0);
-                        let _ = board.with_axis(MotorId::One, |axis| axis.move_to(end));
-                        board.start_steps(MotorId::One);
+                        head_move_to_cdeg(board, self.scan.point_cdeg(config.points()));
                         Phase::Sweeping { index: 0, base_ms: now }
                     }
                 }
             }
-            Phase::Moving { index } if standing => Phase::Settling {
-                index,
-                until_ms: now.wrapping_add(u32::from(scan::settle_ms(model))),
-            },
+            Phase::Moving { index } if standing => {
+                Phase::Settling { index, until_ms: settled(now) }
+            }
             Phase::Moving { .. } => return,
             Phase::Settling { index, until_ms } => {
                 if now.wrapping_sub(until_ms) > u32::MAX / 2 {
                     return; // not yet
                 }
-                let angle = self.scan.point_cdeg(index);
-                self.take_sample(board, index, angle);
+                self.take_sample(board, index, self.scan.point_cdeg(index));
                 let next = index + 1;
                 if next < config.points() {
-                    let per_rev = Self::head_steps_per_rev(board);
-                    let target = steps_from_cdeg(self.scan.point_cdeg(next), per_rev).unwrap_or(0);
-                    let _ = board.with_axis(MotorId::One, |axis| axis.move_to(target));
-                    board.start_steps(MotorId::One);
+                    head_move_to_cdeg(board, self.scan.point_cdeg(next));
                     Phase::Moving { index: next }
                 } else {
                     self.finish_scan(board)
@@ -998,7 +1021,6 @@ impl State {
             }
             Phase::Sweeping { index, base_ms } => {
                 let cycle_us = scan::cycle_us(model);
-                let per_rev = Self::head_steps_per_rev(board);
                 let (position, rate) =
                     board.with_axis(MotorId::One, |a| (a.position_steps(), a.rate_sps()));
                 // A reading is the last measurement's: its middle was half a cycle plus the
@@ -1009,10 +1031,11 @@ impl State {
                 let base_ms = if index == 0 {
                     // The first sample when the measurement behind it was centred on the first
                     // angle; the following ones one measuring cycle apart.
-                    let start = steps_from_cdeg(i32::from(config.start_cdeg), per_rev).unwrap_or(0);
+                    let start = head_steps(board, i32::from(config.start_cdeg));
                     if position < start + lag_steps && !standing {
                         return;
                     }
+                    self.scan.started_ms = now;
                     now
                 } else {
                     let due_ms = base_ms.wrapping_add(u32::from(index) * cycle_us / 1000);
@@ -1021,9 +1044,7 @@ impl State {
                     }
                     base_ms
                 };
-                if index == 0 {
-                    self.scan.started_ms = now;
-                }
+                let per_rev = head_steps_per_rev(board);
                 let angle = motion::cdeg_from_steps(position - lag_steps, per_rev).unwrap_or(0);
                 self.take_sample(board, index, angle);
                 let next = index + 1;
@@ -1085,8 +1106,7 @@ impl State {
         self.supply.select(board, None);
         self.scan.sequence = self.scan.sequence.wrapping_add(1);
         self.scan.available = self.store_map(board).is_ok();
-        let _ = board.with_axis(MotorId::One, |axis| axis.move_to(0));
-        board.start_steps(MotorId::One);
+        head_move(board, 0);
         Phase::Returning
     }
 

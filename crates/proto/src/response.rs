@@ -8,18 +8,20 @@ use crate::wire::{BufferTooSmall, Reader, Writer, head_mut, put_i32, put_u16, pu
 use crate::{ErrorCode, ErrorReply};
 
 /// The microcontroller a firmware was built for.
+// The discriminants are the wire values: the conversions compile to a copy of the tag.
+#[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Mcu {
     /// ATmega328P (Arduino Uno/Nano class), the default build.
-    Atmega328p,
+    Atmega328p = 1,
     /// ATmega16, a pin-compatible successor of the seed's ATmega8535.
-    Atmega16,
+    Atmega16 = 2,
     /// ATmega32, likewise with 32 KiB flash.
-    Atmega32,
+    Atmega32 = 3,
     /// The module's logic compiled for the host, running against the simulated board.
-    HostSimulation,
+    HostSimulation = 0x80,
     /// A value this version does not know.
-    Unknown(u8),
+    Unknown(u8) = 0xFF,
 }
 
 impl Mcu {
@@ -61,20 +63,22 @@ impl Mcu {
 }
 
 /// What the module is doing.
+// The discriminants are the wire values: the conversions compile to a copy of the tag.
+#[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ModuleState {
     /// Start-up (seed §6.6.2) has not finished.
-    Starting,
+    Starting = 0,
     /// Waiting for a command.
-    Ready,
+    Ready = 1,
     /// A scan runs.
-    Scanning,
+    Scanning = 2,
     /// A motor moves on its own (a `t` or `g` move).
-    Moving,
+    Moving = 3,
     /// A fault stopped a part of the module; see `f`.
-    Fault,
+    Fault = 4,
     /// A value this version does not know.
-    Unknown(u8),
+    Unknown(u8) = 0xFF,
 }
 
 impl ModuleState {
@@ -190,24 +194,26 @@ flags! {
 }
 
 /// The state of one input's network-image slot ([protocol §4.3](../../../docs/protocol.md#43-status-s)).
+// The discriminants are the wire values: the conversions compile to a copy of the tag.
+#[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SlotState {
     /// No image assigned.
-    Empty,
+    Empty = 0,
     /// Copy A is valid and in use.
-    ValidA,
+    ValidA = 1,
     /// Copy B is valid and in use.
-    ValidB,
+    ValidB = 2,
     /// The image failed its CRC.
-    BadCrc,
+    BadCrc = 3,
     /// The image is for another sensor model or ADC than the slot.
-    WrongModel,
+    WrongModel = 4,
     /// The image's format or topology is not supported.
-    Unsupported,
+    Unsupported = 5,
     /// The EEPROM could not be read.
-    Unreadable,
+    Unreadable = 6,
     /// A value this version does not know.
-    Unknown(u8),
+    Unknown(u8) = 0xFF,
 }
 
 impl SlotState {

@@ -4,33 +4,37 @@
 ///
 /// Codes this version does not know survive as [`ErrorCode::Unknown`], so a newer module can
 /// talk to an older host.
+///
+/// The discriminants are the wire bytes, so that [`ErrorCode::to_byte`] and
+/// [`ErrorCode::from_byte`] compile to little more than a copy of the tag.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
 pub enum ErrorCode {
     /// The opcode (or the motor sub-command) is not in the protocol.
-    UnknownOpcode,
+    UnknownOpcode = 1,
     /// An argument is out of range or the argument list has the wrong length. The detail byte is
     /// the index of the first bad payload byte.
-    BadArgument,
+    BadArgument = 2,
     /// The frame's CRC did not match; the sequence number and opcode are echoed as received.
-    BadCrc,
+    BadCrc = 3,
     /// The frame was longer than the receive buffer (protocol §1.4).
-    FrameTooLong,
+    FrameTooLong = 4,
     /// The module is busy (a scan or a move runs); try again later.
-    Busy,
+    Busy = 5,
     /// A part of the module failed; the detail byte names it ([`FaultSource`]).
-    HardwareFault,
+    HardwareFault = 6,
     /// The request is valid but this firmware does not implement it yet.
-    NotImplemented,
+    NotImplemented = 7,
     /// The frame was too short to hold a header and a CRC, or its COBS structure was broken.
-    Malformed,
+    Malformed = 8,
     /// An EEPROM write without a preceding unlock.
-    Locked,
+    Locked = 9,
     /// An uploaded network image failed its check; the detail byte says why.
-    BadImage,
+    BadImage = 10,
     /// The data asked for does not exist (no scan yet, index past the end).
-    NoData,
+    NoData = 11,
     /// A code this version of the protocol does not know.
-    Unknown(u8),
+    Unknown(u8) = 0xFF,
 }
 
 impl ErrorCode {

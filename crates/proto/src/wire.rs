@@ -75,7 +75,8 @@ impl<'a> Reader<'a> {
 /// smaller, since no read branches.
 pub(crate) struct Fields<'a> {
     bytes: &'a [u8],
-    position: usize,
+    /// The next byte: the fixed fields of a request end by byte 13, so a `u8` holds it.
+    position: u8,
     error: Option<ErrorReply>,
 }
 
@@ -84,13 +85,13 @@ impl<'a> Fields<'a> {
         Self { bytes, position: 0, error: None }
     }
 
-    /// Index of the next byte, as a detail byte (saturated at 255).
+    /// Index of the next byte, as a detail byte.
     pub(crate) fn index(&self) -> u8 {
-        u8::try_from(self.position).unwrap_or(u8::MAX)
+        self.position
     }
 
     pub(crate) fn is_empty(&self) -> bool {
-        self.position >= self.bytes.len()
+        usize::from(self.position) >= self.bytes.len()
     }
 
     /// Records `error` unless a failure is recorded already.
@@ -110,15 +111,16 @@ impl<'a> Fields<'a> {
     /// The next `len <= 4` bytes as a little-endian number; 0, and a bad argument at the
     /// field's first byte recorded, when they are missing.
     #[inline(never)]
-    fn word(&mut self, len: usize) -> u32 {
+    fn word(&mut self, len: u8) -> u32 {
         let mut word = [0u8; 4];
-        let end = self.position.saturating_add(len);
-        match (self.bytes.get(self.position..end), word.get_mut(..len)) {
+        let start = usize::from(self.position);
+        let end = start.saturating_add(usize::from(len));
+        match (self.bytes.get(start..end), word.get_mut(..usize::from(len))) {
             (Some(field), Some(head)) if self.error.is_none() => {
                 head.copy_from_slice(field);
-                self.position = end;
+                self.position = self.position.saturating_add(len);
             }
-            _ => self.fail(ErrorReply::bad_argument(self.index())),
+            _ => self.fail(ErrorReply::bad_argument(self.position)),
         }
         u32::from_le_bytes(word)
     }
@@ -145,10 +147,10 @@ impl<'a> Fields<'a> {
         i32::from_le_bytes(self.word(4).to_le_bytes())
     }
 
-    /// Everything not read yet.
+    /// Everything not read yet (the last read: the fields end here).
     pub(crate) fn rest(&mut self) -> &'a [u8] {
-        let rest = self.bytes.get(self.position..).unwrap_or(&[]);
-        self.position = self.bytes.len();
+        let (read, rest) = self.bytes.split_at(usize::from(self.position).min(self.bytes.len()));
+        self.bytes = read;
         rest
     }
 
