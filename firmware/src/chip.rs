@@ -114,6 +114,7 @@ pub fn uart_init() {
 }
 
 /// Waits until the transmit buffer is free, then sends `byte`.
+#[inline(never)]
 pub fn uart_write(byte: u8) {
     #[cfg(feature = "atmega328p")]
     {

@@ -40,6 +40,7 @@ pub fn asleep_ms() -> u32 {
 }
 
 /// Milliseconds since start-up (wrapping).
+#[inline(never)]
 pub fn now_ms() -> u32 {
     // A u32 takes four loads on the AVR: read it with the tick interrupt held off.
     interrupt::free(|cs| MILLIS.borrow(cs).get())

@@ -41,7 +41,6 @@ pub fn init() -> AxisLock {
 /// No other reference to this axis may be alive while the returned one is used: the interrupts
 /// are off, or the axis is idle (see [`with_idle_axis`]). The element is reached without a
 /// reference to the whole array, so the two axes may be borrowed at the same time.
-#[inline(never)]
 unsafe fn axis(index: usize) -> &'static mut Axis {
     // SAFETY: the index is masked into the array, and the caller guarantees exclusive access to
     // that element.
@@ -98,7 +97,6 @@ pub fn with_idle_axis<R>(
 }
 
 /// Starts stepping the planned move if the timer does not step this motor already.
-#[inline(never)]
 pub fn start(lock: &mut AxisLock, index: usize) {
     with_axis(lock, index, |axis| {
         if axis.running {
@@ -113,7 +111,6 @@ pub fn start(lock: &mut AxisLock, index: usize) {
 }
 
 /// One step now, outside the timer's schedule.
-#[inline(never)]
 pub fn single(index: usize, step: StepOut) {
     chip::stepper_direction(index, step.direction == Direction::Forward);
     // DIR set-up time before the edge: a microsecond is ample for the L297 and the A4988.

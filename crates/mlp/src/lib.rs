@@ -833,7 +833,6 @@ impl Stage {
 
     /// Rounds, saturates and activates: the same as
     /// `activation.apply(saturate_i16(shift_round(acc, shift)))`, in one clamp.
-    #[inline(never)]
     fn finish(&self, acc: i32, shift: u8) -> i16 {
         let rounded =
             if shift == 0 { acc } else { shift_right(acc.saturating_add(self.half), shift) };

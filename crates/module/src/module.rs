@@ -353,7 +353,6 @@ impl Reply {
 }
 
 impl State {
-    #[inline(never)]
     fn execute<B: Board>(
         &mut self,
         request: Request<'_>,
@@ -561,7 +560,6 @@ impl State {
 
     /// Raw readings (`u16::MAX` without a converter) or distances (0 without one) of every
     /// input, into `out` as the payload of `y` or `d`.
-    #[inline(never)]
     fn sweep<B: Board>(&mut self, board: &mut B, distances: bool, out: &mut [u8; MAX_PAYLOAD]) {
         for (number, pair) in (1..).zip(out.chunks_exact_mut(2)) {
             let value = match SensorId::new(number) {
@@ -627,7 +625,6 @@ impl State {
         self.flags = self.flags.with(StatusFlags::EEPROM_UNLOCKED, false);
     }
 
-    #[inline(never)]
     fn eeprom_read<B: Board>(
         &mut self,
         board: &mut B,
@@ -640,7 +637,6 @@ impl State {
         Eeprom::new(board.bus()).read(address, data).map_err(|e| eeprom_fault(&e))
     }
 
-    #[inline(never)]
     fn eeprom_write<B: Board>(&mut self, board: &mut B, address: u16, data: &[u8]) -> Answer {
         if self.unlocked_until_ms.is_none() {
             return Err(ErrorReply::new(ErrorCode::Locked, 0));
@@ -732,7 +728,6 @@ const _: () = assert!(emr_proto::InputValues::LEN == MAX_PAYLOAD);
 
 impl State {
     /// A motor command (protocol §3.6); every one answers with the motor's state.
-    #[inline(never)]
     fn motor<B: Board>(
         &mut self,
         board: &mut B,
@@ -822,7 +817,6 @@ impl State {
 
     /// Background work on the motors, every turn of the main loop: a pending disable, a driver
     /// fault, the current reduction once a move is over.
-    #[inline(never)]
     fn motor_tasks<B: Board>(&mut self, board: &mut B) {
         for motor in [MotorId::One, MotorId::Two] {
             if board.fault(motor) && !board.with_axis(motor, |a| a.faulted()) {
@@ -976,7 +970,6 @@ impl State {
     }
 
     /// Advances a running scan; called every turn of the main loop.
-    #[inline(never)]
     fn scan_tick<B: Board>(&mut self, board: &mut B) {
         if matches!(self.scan.phase, Phase::Idle) {
             return;
@@ -1118,7 +1111,6 @@ impl State {
 
     /// Rasterises the stored samples into the EEPROM's map region, 32 bytes at a time, then the
     /// header (`docs/eeprom.md` §6: grid first, so a header never describes a missing grid).
-    #[inline(never)]
     fn store_map<B: Board>(&mut self, board: &mut B) -> Result<(), ErrorReply> {
         let config = self.scan.taken_with;
         let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
@@ -1162,7 +1154,6 @@ impl State {
 
     /// `r`: up to 12 samples from `first`, read from the EEPROM straight into the response
     /// (protocol §4.7: total, first, then 5 bytes per sample).
-    #[inline(never)]
     fn ranges<B: Board>(
         &mut self,
         board: &mut B,
@@ -1189,7 +1180,6 @@ impl State {
 
     /// `g`: up to 48 bytes of the local map from `offset` (protocol §4.8): the one-bit map from
     /// the EEPROM's map region, the two-bit map rasterised from the stored samples.
-    #[inline(never)]
     fn grid<B: Board>(
         &mut self,
         board: &mut B,
@@ -1243,7 +1233,6 @@ impl State {
     }
 
     /// `p`: sensor power and the power report (protocol §3.10, §4.9).
-    #[inline(never)]
     fn power<B: Board>(
         &mut self,
         board: &mut B,

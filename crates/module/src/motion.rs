@@ -415,7 +415,6 @@ pub fn steps_from_cdeg(angle_cdeg: i32, steps_per_rev: u32) -> Option<i32> {
 
 /// The head angle of `steps`, rounded to the nearest hundredth of a degree (halves up).
 #[must_use]
-#[inline(never)]
 pub fn cdeg_from_steps(steps: i32, steps_per_rev: u32) -> Option<i32> {
     let g = gcd(steps_per_rev, 36_000);
     scale_round(steps, 36_000 / g, steps_per_rev / g)

@@ -925,6 +925,28 @@ mod tests {
     }
 
     #[test]
+    fn try_rebuild_should_equal_try_new_and_keep_the_planner_on_an_error() {
+        let long = Params {
+            profile: Profile::SCurve { accel_steps_per_s2: 3000 },
+            start_stop_rate_steps_per_s: 100,
+            target_rate_steps_per_s: 4000,
+            timer_hz: 250_000,
+        };
+        let flat = Params { target_rate_steps_per_s: 100, ..long };
+        let mut planner: Planner = Planner::try_new(long).unwrap();
+        planner.move_to(500);
+        planner.next_interval();
+        planner.try_rebuild(flat).unwrap();
+        assert_eq!(planner, Planner::try_new(flat).unwrap());
+        let before = planner;
+        assert_eq!(
+            planner.try_rebuild(Params { start_stop_rate_steps_per_s: 0, ..long }),
+            Err(PlanError::ZeroRate)
+        );
+        assert_eq!(planner, before);
+    }
+
+    #[test]
     fn try_new_should_build_the_fixture_table() {
         // J = (1000² − 500²) / (2·40 000) = 9.375 steps: 9 ramp steps from 500 to 1000 /s.
         let planner = planner::<4>();

@@ -279,8 +279,9 @@ pub(crate) const fn build<const N: usize>(
     if length_q8 >= 1 << 24 {
         return Err(PlanError::RampTooLong);
     }
-    // Every check is done: from here on the table is written.
-    segments[0] = Segment { start: 0, quotient: 0, remainder: 0 };
+    // Every check is done: the table is written from here on, from zero (so that a rebuilt
+    // planner equals a new one).
+    *segments = [Segment { start: 0, quotient: 0, remainder: 0 }; N];
     let ramp_steps = high_half(length_q8 << 8);
     if ramp_steps == 0 {
         return Ok(ends);
@@ -333,22 +334,24 @@ pub(crate) const fn build<const N: usize>(
             // Close the segment from the previous point, then open one at `step`. The steps
             // increase strictly and the intervals do not: length >= 1, drop >= 0; at most
             // N − 1 points follow the first, so both indices are below N.
+            // Each segment is written once, whole: its start is the previous point.
             let length = step.wrapping_sub(last_step);
             let drop = last_interval.wrapping_sub(interval);
+            let quotient = match drop.checked_div(length) {
+                Some(quotient) => quotient,
+                None => 0,
+            };
             if (count as usize) < N {
-                segments[count as usize].quotient = match drop.checked_div(length) {
-                    Some(quotient) => quotient,
-                    None => 0,
-                };
-                segments[count as usize].remainder = match drop.checked_rem(length) {
-                    Some(remainder) => remainder,
-                    None => 0,
+                segments[count as usize] = Segment {
+                    start: last_step,
+                    quotient,
+                    remainder: match drop.checked_rem(length) {
+                        Some(remainder) => remainder,
+                        None => 0,
+                    },
                 };
             }
             count = count.wrapping_add(1);
-            if (count as usize) < N {
-                segments[count as usize] = Segment { start: step, quotient: 0, remainder: 0 };
-            }
             last_step = step;
             last_interval = interval;
         }
@@ -358,6 +361,10 @@ pub(crate) const fn build<const N: usize>(
         left = left.wrapping_sub(1);
         position = position.wrapping_add(spacing);
         step = high_half(exp2_mitchell(position).saturating_sub(offset_q8) << 8);
+    }
+    // The last point, J (at most N − 1 points follow the first).
+    if (count as usize) < N {
+        segments[count as usize] = Segment { start: last_step, quotient: 0, remainder: 0 };
     }
     ends.last_point = count;
     Ok(ends)
