@@ -6,7 +6,9 @@
 
 use emr_avrsim::{Avr, Mcu};
 use emr_module::motion::Axis;
-use emr_proto::{MotorCommand, MotorFlags, MotorId, RampConfig, RampProfile, Request, Response, ResponseFrame};
+use emr_proto::{
+    MotorCommand, MotorFlags, MotorId, RampConfig, RampProfile, Request, Response, ResponseFrame,
+};
 use emr_ramp::Planner;
 use emr_tests::Sim;
 use rand::{RngExt, SeedableRng};
@@ -50,15 +52,23 @@ fn check_profile(profile: RampProfile, moves: usize, seed: u64) {
         let mut reference = Axis::plan(&config).unwrap();
         reference.set_position(position);
         reference.move_to(target);
-        let expected: Vec<u16> = std::iter::from_fn(|| reference.next_interval().map(|s| s.interval_ticks)).collect();
+        let expected: Vec<u16> =
+            std::iter::from_fn(|| reference.next_interval().map(|s| s.interval_ticks)).collect();
         sim.avr.take_edges(step_pin);
         motor(&mut sim, MotorCommand::GoTo { position_steps: target });
         let mut rising = Vec::new();
         let deadline = sim.avr.cycles() + Avr::ms_to_cycles(20_000);
         while rising.len() < expected.len() {
-            assert!(sim.avr.cycles() < deadline, "move {index}: {} of {} steps", rising.len(), expected.len());
+            assert!(
+                sim.avr.cycles() < deadline,
+                "move {index}: {} of {} steps",
+                rising.len(),
+                expected.len()
+            );
             sim.avr.run_for_cycles(20_000).unwrap();
-            rising.extend(sim.avr.take_edges(step_pin).into_iter().filter(|e| e.high).map(|e| e.cycle));
+            rising.extend(
+                sim.avr.take_edges(step_pin).into_iter().filter(|e| e.high).map(|e| e.cycle),
+            );
         }
         let status = motor(&mut sim, MotorCommand::Query);
         assert_eq!(status.position_steps, target, "move {index}");
@@ -66,8 +76,18 @@ fn check_profile(profile: RampProfile, moves: usize, seed: u64) {
         // The first edge depends on when the command arrived; every later one is planned.
         for (k, pair) in rising.windows(2).enumerate() {
             let cycles = pair[1] - pair[0];
-            assert_eq!(cycles % CYCLES_PER_TICK, 0, "move {index} step {}: {cycles} cycles is not whole ticks", k + 1);
-            assert_eq!(cycles / CYCLES_PER_TICK, u64::from(expected[k + 1]), "move {index} ({config:?}, {position} → {target}) step {}", k + 1);
+            assert_eq!(
+                cycles % CYCLES_PER_TICK,
+                0,
+                "move {index} step {}: {cycles} cycles is not whole ticks",
+                k + 1
+            );
+            assert_eq!(
+                cycles / CYCLES_PER_TICK,
+                u64::from(expected[k + 1]),
+                "move {index} ({config:?}, {position} → {target}) step {}",
+                k + 1
+            );
         }
         checked += 1;
         position = target;

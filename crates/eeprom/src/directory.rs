@@ -81,10 +81,12 @@ impl Directory {
     /// that does not exist.
     pub fn parse(bytes: &[u8]) -> Result<Self, RecordError> {
         let record = bytes.get(..RECORD_BYTES).ok_or(RecordError::Truncated)?;
-        if record[field::MAGIC] != MAGIC {
+        // Byte by byte: cheaper than comparing subslices on a small MCU.
+        if record[0] != MAGIC[0] || record[1] != MAGIC[1] {
             return Err(RecordError::BadMagic);
         }
-        if crc16(&record[..field::CRC.start]) != read_u16(&record[field::CRC]) {
+        let stored = u16::from_le_bytes([record[field::CRC.start], record[field::CRC.start + 1]]);
+        if crc16(&record[..field::CRC.start]) != stored {
             return Err(RecordError::BadChecksum);
         }
         if record[field::VERSION] != LAYOUT_VERSION {
@@ -110,7 +112,7 @@ impl Directory {
     pub fn emit(&self, out: &mut [u8]) -> Result<(), RecordError> {
         let record = out.get_mut(..RECORD_BYTES).ok_or(RecordError::Truncated)?;
         record.fill(0);
-        record[field::MAGIC].copy_from_slice(&MAGIC);
+        (record[0], record[1]) = (MAGIC[0], MAGIC[1]);
         record[field::VERSION] = LAYOUT_VERSION;
         write_u16(&mut record[field::GENERATION], self.generation);
         record[field::SLOTS].copy_from_slice(&self.slots);

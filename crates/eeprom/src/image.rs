@@ -363,7 +363,8 @@ impl CompiledImage {
     /// another shape.
     pub fn parse(prefix: &[u8]) -> Result<Self, ImageError> {
         let head = prefix.get(..COMPILED_PREFIX_BYTES).ok_or(ImageError::Truncated)?;
-        if head[field::MAGIC] != MAGIC {
+        // The magic as one number: cheaper than comparing subslices on a small MCU.
+        if u32::from_le_bytes([head[0], head[1], head[2], head[3]]) != u32::from_le_bytes(MAGIC) {
             return Err(ImageError::BadMagic);
         }
         if head[field::VERSION] != FORMAT_VERSION {

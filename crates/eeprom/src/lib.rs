@@ -496,8 +496,12 @@ pub(crate) fn read_u16(bytes: &[u8]) -> u16 {
 
 /// Writes a little-endian `u16` into the first two bytes (as many as there are).
 pub(crate) fn write_u16(out: &mut [u8], value: u16) {
-    for (slot, byte) in out.iter_mut().zip(value.to_le_bytes()) {
-        *slot = byte;
+    let [low, high] = value.to_le_bytes();
+    if let Some(slot) = out.get_mut(0) {
+        *slot = low;
+    }
+    if let Some(slot) = out.get_mut(1) {
+        *slot = high;
     }
 }
 

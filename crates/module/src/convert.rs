@@ -151,7 +151,9 @@ impl Converter {
             prefix[field::LENGTH.start],
             prefix[field::LENGTH.start + 1],
         ]));
-        if prefix[field::MAGIC] != emr_eeprom::image::MAGIC
+        // The magic as one number: cheaper than comparing subslices on a small MCU.
+        let magic = u32::from_le_bytes([prefix[0], prefix[1], prefix[2], prefix[3]]);
+        if magic != u32::from_le_bytes(emr_eeprom::image::MAGIC)
             || len < COMPILED_PREFIX_BYTES
             || len > usize::from(layout::IMAGE_MAX_BYTES)
         {

@@ -19,6 +19,9 @@ use crate::motion::{self, Axis, HEAD_FULL_STEPS_PER_REV, MotionError, steps_from
 use crate::scan::{self, Phase, Scan, StoredSamples};
 use crate::sensors::{self, ReadError, Supply};
 
+/// Both motors, in order.
+const MOTORS: [MotorId; 2] = [MotorId::One, MotorId::Two];
+
 /// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
 pub const UNLOCK_MS: u32 = 10_000;
 /// Network banks in the EEPROM.
@@ -159,13 +162,13 @@ impl Module {
         state.flags = state.flags.with(StatusFlags::EEPROM_PRESENT, present);
         board.feed_watchdog();
         state.load_images(board);
-        for motor in [MotorId::One, MotorId::Two] {
+        for &motor in &MOTORS {
             let config = motion::DEFAULT_RAMP;
             let _ = configure_axis(board, motor, &config, config);
             board.set_driver(motor, false, false, false);
         }
         state.state = ModuleState::Ready;
-        let len = written(state.status(board).emit(self.reply.payload()));
+        let len = state.status(board, self.reply.payload());
         self.reply.finish_in_place(EVENT_SEQ, opcode::READY, len);
         self.reply.answered = None;
         self.send_response(board.link());
@@ -364,7 +367,7 @@ impl State {
             return Err(ErrorReply::new(ErrorCode::Busy, opcode::SCAN));
         }
         match request {
-            Request::Status => Ok(written(self.status(board).emit(payload))),
+            Request::Status => Ok(self.status(board, payload)),
             Request::Faults => {
                 let len = written(self.counters.emit(payload));
                 self.counters.flags = emr_proto::FaultFlags(0);
@@ -376,7 +379,7 @@ impl State {
             }
             Request::Adc(sensor) => {
                 let raw = self.raw_reading(board, sensor)?;
-                payload[..2].copy_from_slice(&raw.to_le_bytes());
+                [payload[0], payload[1]] = raw.to_le_bytes();
                 Ok(2)
             }
             Request::Distance(sensor) => Ok(written(self.distance(board, sensor)?.emit(payload))),
@@ -417,7 +420,8 @@ impl State {
     }
 
     #[inline(never)]
-    fn status<B: Board>(&self, board: &mut B) -> Status {
+    /// The status (protocol §4.3) into `payload`; returns its length.
+    fn status<B: Board>(&self, board: &mut B, payload: &mut [u8; MAX_PAYLOAD]) -> usize {
         let moving = board.with_axis(MotorId::One, |a| a.is_moving())
             || board.with_axis(MotorId::Two, |a| a.is_moving());
         let state = match self.state {
@@ -425,7 +429,7 @@ impl State {
             ModuleState::Ready if moving => ModuleState::Moving,
             other => other,
         };
-        Status {
+        let status = Status {
             protocol_version: PROTOCOL_VERSION,
             firmware_version: [self.identity[1], self.identity[2], self.identity[3]],
             mcu: Mcu::from_byte(self.identity[0]),
@@ -437,7 +441,8 @@ impl State {
             slots: self.slots,
             scan_points: if self.scan.available { self.scan.stored } else { 0 },
             scan_ms: self.scan.last_ms,
-        }
+        };
+        written(status.emit(payload))
     }
 }
 
@@ -485,7 +490,6 @@ impl State {
             }
         };
         let Some((directory, _)) = &self.directory else { return };
-        let directory = *directory;
         for bank in 0..BANKS as u8 {
             let Some(copy) = directory.committed_copy(bank) else { continue };
             board.feed_watchdog();
@@ -500,7 +504,7 @@ impl State {
             };
             self.banks[usize::from(bank)].0 = state;
         }
-        for input in 1..=SENSOR_COUNT {
+        for input in 1..SENSOR_COUNT + 1 {
             let Some(bank) = directory.bank_of(input) else { continue };
             let (state, _) = self.banks.get(usize::from(bank)).copied().unwrap_or((0, 0));
             let slot = match SlotState::from_nibble(state) {
@@ -510,7 +514,7 @@ impl State {
                 }
                 other => other,
             };
-            self.set_slot_state(usize::from(input - 1), slot);
+            self.slots.set(usize::from(input - 1), slot);
         }
     }
 
@@ -561,7 +565,8 @@ impl State {
     /// Raw readings (`u16::MAX` without a converter) or distances (0 without one) of every
     /// input, into `out` as the payload of `y` or `d`.
     fn sweep<B: Board>(&mut self, board: &mut B, distances: bool, out: &mut [u8; MAX_PAYLOAD]) {
-        for (number, pair) in (1..).zip(out.chunks_exact_mut(2)) {
+        let mut at = 0;
+        for number in 1..SENSOR_COUNT + 1 {
             let value = match SensorId::new(number) {
                 Some(sensor) if distances => {
                     self.distance(board, sensor).map_or(0, |d| d.distance_mm)
@@ -569,7 +574,10 @@ impl State {
                 Some(sensor) => self.raw_reading(board, sensor).unwrap_or(u16::MAX),
                 None => 0,
             };
-            pair.copy_from_slice(&value.to_le_bytes());
+            if let Some(&mut [ref mut low, ref mut high]) = out.get_mut(at..at + 2) {
+                [*low, *high] = value.to_le_bytes();
+            }
+            at += 2;
         }
     }
 
@@ -670,16 +678,11 @@ impl State {
         if self.unlocked_until_ms.is_none() {
             return Err(ErrorReply::new(ErrorCode::Locked, 0));
         }
-        let (directory, page) = match &self.directory {
-            Some(current) => *current,
-            // No directory yet: start from an empty one, written to the first page. Filled at
-            // run time (a constant of it would sit in SRAM on the AVR).
-            None => {
-                let slots = [emr_eeprom::directory::NO_BANK; SENSOR_COUNT as usize];
-                (Directory { generation: 0, slots, active_copy: 0, present: 0 }, 1)
-            }
+        // Without a directory yet, the commit starts from an empty one on the first page.
+        let (copy, page) = match &self.directory {
+            Some((directory, page)) => (directory.inactive_copy(bank), *page),
+            None => (0, 1),
         };
-        let copy = directory.inactive_copy(bank);
         let (_, header) = Converter::check(&mut Eeprom::new(board.bus()), bank, copy).map_err(
             |fault| match fault {
                 ImageFault::Unreadable => {
@@ -692,8 +695,16 @@ impl State {
         if header.sensor_model != model {
             return Err(bad_image(2));
         }
-        let mut next = directory.with_commit(bank, copy);
-        for input in 1..=SENSOR_COUNT {
+        let mut next = match &self.directory {
+            Some((directory, _)) => directory.with_commit(bank, copy),
+            // Filled at run time: a constant of the empty directory would sit in SRAM.
+            None => {
+                let slots = [emr_eeprom::directory::NO_BANK; SENSOR_COUNT as usize];
+                Directory { generation: 0, slots, active_copy: 0, present: 0 }
+                    .with_commit(bank, copy)
+            }
+        };
+        for input in 1..SENSOR_COUNT + 1 {
             if inputs & (1 << (input - 1)) == 0 {
                 continue;
             }
@@ -818,7 +829,7 @@ impl State {
     /// Background work on the motors, every turn of the main loop: a pending disable, a driver
     /// fault, the current reduction once a move is over.
     fn motor_tasks<B: Board>(&mut self, board: &mut B) {
-        for motor in [MotorId::One, MotorId::Two] {
+        for &motor in &MOTORS {
             if board.fault(motor) && !board.with_axis(motor, |a| a.faulted()) {
                 board.with_axis(motor, Axis::latch_fault);
                 let flag = match motor {
@@ -1165,8 +1176,8 @@ impl State {
         }
         let total = self.scan.stored;
         let count = total.saturating_sub(first).min(emr_proto::RangesChunk::MAX_SAMPLES as u16);
-        payload[..2].copy_from_slice(&total.to_le_bytes());
-        payload[2..4].copy_from_slice(&first.to_le_bytes());
+        [payload[0], payload[1]] = total.to_le_bytes();
+        [payload[2], payload[3]] = first.to_le_bytes();
         let mut at = 4;
         for index in first..first + count {
             let record = &mut payload[at..at + emr_proto::RangeSample::LEN];
@@ -1220,15 +1231,11 @@ impl State {
         }
         // Protocol §4.8: kind, width, height, cell, total bytes, offset.
         header[0] = kind as u8;
-        for (at, value) in [
-            (1, rasteriser.width_cells()),
-            (3, rasteriser.height_cells()),
-            (5, config.cell_mm),
-            (7, total),
-            (9, offset),
-        ] {
-            header[at..at + 2].copy_from_slice(&value.to_le_bytes());
-        }
+        [header[1], header[2]] = rasteriser.width_cells().to_le_bytes();
+        [header[3], header[4]] = rasteriser.height_cells().to_le_bytes();
+        [header[5], header[6]] = config.cell_mm.to_le_bytes();
+        [header[7], header[8]] = total.to_le_bytes();
+        [header[9], header[10]] = offset.to_le_bytes();
         Ok(11 + len)
     }
 

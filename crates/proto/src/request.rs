@@ -356,7 +356,7 @@ impl ScanConfig {
         let out = head_mut::<{ Self::LEN }>(buffer)?;
         put_u16(out, 0, self.range_cdeg);
         put_u16(out, 2, self.step_cdeg);
-        out[4..6].copy_from_slice(&self.start_cdeg.to_le_bytes());
+        put_u16(out, 4, u16::from_le_bytes(self.start_cdeg.to_le_bytes()));
         put_u16(out, 6, self.cell_mm);
         out[8] = self.samples;
         out[9] = self.mode as u8;

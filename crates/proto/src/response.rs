@@ -352,14 +352,17 @@ impl Status {
     pub fn emit(&self, buffer: &mut [u8]) -> Result<usize, BufferTooSmall> {
         let out = head_mut::<{ Self::LEN }>(buffer)?;
         out[0] = self.protocol_version;
-        out[1..4].copy_from_slice(&self.firmware_version);
+        let [major, minor, patch] = self.firmware_version;
+        (out[1], out[2], out[3]) = (major, minor, patch);
         out[4] = self.mcu.to_byte();
         out[5] = self.state.to_byte();
         out[6] = self.reset_cause.0;
         out[7] = self.flags.0;
         put_u32(out, 8, self.uptime_ms);
         out[12] = self.last_error;
-        out[13..29].copy_from_slice(&self.slots.0);
+        for (slot, &pair) in out[13..29].iter_mut().zip(&self.slots.0) {
+            *slot = pair;
+        }
         put_u16(out, 29, self.scan_points);
         put_u32(out, 31, self.scan_ms);
         Ok(Self::LEN)
@@ -437,7 +440,7 @@ impl FaultReport {
         put_u16(out, 9, self.malformed);
         put_u16(out, 11, self.too_long);
         put_u16(out, 13, self.rx_overruns);
-        out[15..17].copy_from_slice(&self.last_error);
+        (out[15], out[16]) = (self.last_error[0], self.last_error[1]);
         Ok(Self::LEN)
     }
 }

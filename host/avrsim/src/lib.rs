@@ -20,8 +20,6 @@
 //! # Ok::<(), emr_avrsim::SimError>(())
 //! ```
 
-
-
 pub mod devices;
 
 /// The MCUs the firmware is built for.
