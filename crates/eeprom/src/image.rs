@@ -308,10 +308,13 @@ impl ImageHeader {
 /// Decodes one layer descriptor (§4.2); the topology is checked by the caller.
 fn decode_layer(d: &[u8]) -> Result<Layer, ImageError> {
     let byte = |at: usize| d.get(at).copied().unwrap_or(0);
-    let activation = Activation::try_from_code(
-        byte(layer_field::ACTIVATION),
-        byte(layer_field::ACTIVATION_PARAMETER),
-    )?;
+    let parameter = byte(layer_field::ACTIVATION_PARAMETER);
+    let activation = Activation::try_from_code(byte(layer_field::ACTIVATION), parameter)?;
+    // Identity, ReLU and step take no parameter: their parameter byte is reserved (0), and a
+    // reader that ignored it would re-emit the image differently.
+    if activation.parameter() != parameter {
+        return Err(ImageError::Reserved);
+    }
     let width = match byte(layer_field::FLAGS) {
         0 => WeightWidth::I8,
         1 => WeightWidth::I16,
@@ -768,6 +771,40 @@ mod tests {
         header.emit(&weights, &mut out).unwrap();
         out[30] ^= 0x10;
         assert_eq!(NetworkImage::new_checked(&out[..]), Err(ImageError::BadChecksum));
+    }
+
+    #[test]
+    fn image_should_refuse_a_parameter_for_an_activation_without_one() {
+        // The output layer is identity (code 0), whose parameter byte (image byte 28) is
+        // reserved.
+        let mut bytes = [0_u8; 44];
+        bytes[..42].copy_from_slice(&IMAGE);
+        bytes[28] = 45;
+        let crc = crc16(&bytes[..42]);
+        bytes[42..44].copy_from_slice(&crc.to_le_bytes());
+        assert_eq!(NetworkImage::new_checked(&bytes[..]), Err(ImageError::Reserved));
+        assert_eq!(ImageHeader::parse_prefix(&bytes[..]), Err(ImageError::Reserved));
+        // The same for ReLU (the hidden layer, byte 21) and for the compiled-image prefix.
+        bytes[28] = 0;
+        bytes[21] = 1;
+        let crc = crc16(&bytes[..42]);
+        bytes[42..44].copy_from_slice(&crc.to_le_bytes());
+        assert_eq!(NetworkImage::new_checked(&bytes[..]), Err(ImageError::Reserved));
+        let mut compiled = bytes;
+        compiled[field::PIECES] = 1;
+        assert_eq!(CompiledImage::parse(&compiled[..]), Err(ImageError::Reserved));
+        // A parameter the activation takes is kept.
+        let mut clamped = [0_u8; 44];
+        clamped[..42].copy_from_slice(&IMAGE);
+        clamped[27] = 2;
+        clamped[28] = 9;
+        let crc = crc16(&clamped[..42]);
+        clamped[42..44].copy_from_slice(&crc.to_le_bytes());
+        let image = NetworkImage::new_checked(&clamped[..]).unwrap();
+        assert_eq!(image.network().layers()[1].activation(), Activation::ClampedRelu { bits: 9 });
+        let mut out = [0_u8; 64];
+        let len = image.header().emit(image.weight_bytes(), &mut out).unwrap();
+        assert_eq!(&out[..len], image.as_bytes());
     }
 
     #[test]
