@@ -48,12 +48,24 @@ pub struct DemoOptions {
     pub train_seed: u64,
 }
 
+impl DemoOptions {
+    /// Where the demo's robot stands in the built-in room: 0.55 m from the south wall, midway
+    /// along it, facing east. From there the head sees a white wall within 80 cm over a quarter
+    /// of its turn (the sensor's accurate range, which the summary scores separately) and the
+    /// bin and both side walls further away; from the room's middle nothing is nearer than
+    /// 70 cm (docs/simulator.md).
+    #[must_use]
+    pub fn default_pose() -> crate::mapping::pose::Pose {
+        crate::mapping::pose::pose(1.5, 0.55, 0.0)
+    }
+}
+
 impl Default for DemoOptions {
-    /// The built-in room from its default pose; a full turn in 1.8° segments, three samples per
-    /// angle, 5 cm cells, step-and-measure.
+    /// The built-in room from [`DemoOptions::default_pose`]; a full turn in 1.8° segments, three
+    /// samples per angle (each from its own measurement), 5 cm cells, step-and-measure.
     fn default() -> Self {
         Self {
-            sim: SimConfig::default(),
+            sim: SimConfig { pose: Self::default_pose(), ..SimConfig::default() },
             range_cdeg: 36_000,
             step_cdeg: 180,
             start_cdeg: -18_000,
@@ -506,13 +518,52 @@ pub fn run(
 /// The beams start at the robot's origin: the head's axis must be there (the default head).
 ///
 /// # Errors
-/// As [`run`]; [`DemoError::Config`] for a stop outside free space or a head off the origin.
+/// As [`record_tour`]; [`DemoError::Config`] for grid parameters that cannot work.
 pub fn run_tour(
     options: &DemoOptions,
     tour: &Tour,
     params: MapperParams,
     progress: &mut dyn FnMut(&'static str, f64),
 ) -> Result<MapRun, DemoError> {
+    let recorded = record_tour(options, tour, progress)?;
+    progress("mapping", 0.0);
+    recorded.map(params)
+}
+
+/// The scans of a tour by the simulated module, with their odometry and compass readings
+/// ([`record_tour`]).
+#[derive(Debug, Clone)]
+pub struct RecordedTour {
+    /// The room toured.
+    pub room: Room,
+    /// What the robot recorded at each stop.
+    pub stops: Vec<tour::TourStop>,
+    /// The sensor's window, measured from the robot's origin: ranges up to the head sensor's
+    /// rated maximum plus the sensor's offset from the head's axis.
+    pub window: ClipWindow,
+}
+
+impl RecordedTour {
+    /// Maps the recorded stops and scores the map against the room and the true poses.
+    ///
+    /// # Errors
+    /// [`DemoError::Config`] for grid parameters that cannot work.
+    pub fn map(&self, params: MapperParams) -> Result<MapRun, DemoError> {
+        map_tour(&self.room, &self.stops, self.window, params, "tour")
+            .map_err(|e| DemoError::Config(format!("global map: {e}")))
+    }
+}
+
+/// Scans at every stop of `tour` with the simulated module of `options` (see [`run_tour`]),
+/// without mapping.
+///
+/// # Errors
+/// As [`run`]; [`DemoError::Config`] for a stop outside free space or a head off the origin.
+pub fn record_tour(
+    options: &DemoOptions,
+    tour: &Tour,
+    progress: &mut dyn FnMut(&'static str, f64),
+) -> Result<RecordedTour, DemoError> {
     if options.sim.head.axis_m != [0.0, 0.0] {
         return Err(DemoError::Config("a tour needs the head's axis on the robot's origin".into()));
     }
@@ -554,10 +605,8 @@ pub fn run_tour(
     if let Some(error) = failure {
         return Err(error.into());
     }
-    progress("mapping", 0.0);
     let window = ClipWindow { min_m: 0.0, max_m: rated_max_cm / 100.0 + radius_m };
-    map_tour(&room, &recorded, window, params, "tour")
-        .map_err(|e| DemoError::Config(format!("global map: {e}")))
+    Ok(RecordedTour { room, stops: recorded, window })
 }
 
 fn median(values: &[f64]) -> Option<f64> {

@@ -225,7 +225,18 @@ fn a_scan_should_report_the_issue_fields_and_beat_the_seed_formula() {
     let seed = scan["seed_formula_s"].as_f64().unwrap();
     assert!((seed - 13.65).abs() < 0.01, "{seed}");
     assert!(time <= 4.5, "{time}");
-    let step = json(&emr(&["scan", "--sim", "--mode", "step", "--range", "90", "--json"]));
+    // One reading per angle, as the seed's scan took: about as fast as its formula.
+    let args = ["scan", "--sim", "--mode", "step", "--range", "90", "--samples", "1", "--json"];
+    let step = json(&emr(&args));
     assert_eq!(step["points"], 51);
-    assert!(step["scan_time_s"].as_f64().unwrap() < step["seed_formula_s"].as_f64().unwrap() * 1.2);
+    let one = step["scan_time_s"].as_f64().unwrap();
+    assert!(one < step["seed_formula_s"].as_f64().unwrap() * 1.2, "{one}");
+    // Three, each from its own measurement: two measuring cycles (48 ms each) more per angle.
+    let args = ["scan", "--sim", "--mode", "step", "--range", "90", "--samples", "3", "--json"];
+    let three = json(&emr(&args))["scan_time_s"].as_f64().unwrap();
+    let extra_ms = (three - one) * 1000.0 / 51.0;
+    assert!(
+        (2.0 * 48.0 - 2.0..2.0 * 48.0 + 10.0).contains(&extra_ms),
+        "{extra_ms} ms more per angle"
+    );
 }

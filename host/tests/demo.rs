@@ -151,6 +151,25 @@ fn the_default_scan_should_match_the_room() {
 }
 
 #[test]
+fn walls_within_80_cm_should_be_measured_to_a_centimetre() {
+    // Three noise seeds: the median over the ~70 samples of the near wall, each the mean of three
+    // measurements. Measured 6.5, 8.9 and 7.7 mm; gray targets read up to 25 mV low, which is
+    // most of what is left.
+    for seed in [0, 1, 2] {
+        let mut options = DemoOptions::default();
+        options.sim.seed = seed;
+        let s = demo::run(&options, &mut |_, _| {}).unwrap().summary;
+        assert!(s.points_within_80cm >= 50, "seed {seed}: {s:?}");
+        let median = s.median_range_error_mm_within_80cm.unwrap();
+        assert!(median <= 10.0, "seed {seed}: median {median} mm");
+    }
+    // One reading per angle averages nothing: the error grows (the test can tell).
+    let one = DemoOptions { samples: 1, ..DemoOptions::default() };
+    let s = demo::run(&one, &mut |_, _| {}).unwrap().summary;
+    assert!(s.median_range_error_mm_within_80cm.unwrap() > 10.0, "{s:?}");
+}
+
+#[test]
 fn a_motor_too_weak_for_the_ramp_should_lose_steps_and_turn_the_map() {
     let good =
         demo::run(&DemoOptions { samples: 1, ..DemoOptions::default() }, &mut |_, _| {}).unwrap();

@@ -10,9 +10,8 @@
 //! `m(t) = ⌊(2·t·d_m + d_M) / (2·d_M)⌋`, i.e. `t·d_m/d_M` rounded half up (away from start),
 //!
 //! each toward `end`. This is Bresenham's line in its error-term form: [`Line`] walks it with
-//! additions and comparisons only (an error term in `0 .. 2·d_M`), and the streaming mode
-//! evaluates the closed form row by row; the tests check that they agree. The cells are
-//! 8-connected, start at `start`, end at `end`, and are all different.
+//! additions and comparisons only (an error term in `0 .. 2·d_M`). The cells are 8-connected,
+//! start at `start`, end at `end`, and are all different.
 
 use crate::raster::{Cell, Rasteriser};
 use crate::trig::SineTable;
@@ -90,92 +89,6 @@ impl Line {
     #[must_use]
     pub fn row_span(&self) -> (u16, u16) {
         (self.start.y.min(self.end.y), self.start.y.max(self.end.y))
-    }
-
-    /// The cells of the whole line in row `row`, as the inclusive column range
-    /// `(first_x, last_x)`, `first_x ≤ last_x`; `None` if the line misses the row.
-    ///
-    /// Evaluates the closed form of the [module docs](self), independent of the iteration:
-    /// at most two divisions, 16-bit ones for the beams of a grid (their distances are at
-    /// most 128 cells, see [`divide_floor`]). Lines longer than 255 cells are not supported
-    /// here (their values may be wrong, never a panic).
-    pub(crate) fn row_run(&self, row: u16) -> Option<(u16, u16)> {
-        let (low, high) = self.row_span();
-        if row < low || row > high {
-            return None;
-        }
-        // k: rows from the start toward the end, 0 ..= dy.
-        let k = row.abs_diff(self.start.y);
-        if self.x_major {
-            let first = self.major_at_minor(k)?;
-            let next = self.major_at_minor(k.saturating_add(1));
-            let last = match next {
-                Some(next) => next.saturating_sub(1).min(self.major_len),
-                None => self.major_len,
-            };
-            let first_x = self.offset_x(first);
-            let last_x = self.offset_x(last);
-            Some((first_x.min(last_x), first_x.max(last_x)))
-        } else {
-            let x = self.offset_x(self.minor_at_major(k));
-            Some((x, x))
-        }
-    }
-
-    /// `m(t) = ⌊(2·t·d_m + d_M) / (2·d_M)⌋` for `t ≤ d_M`.
-    fn minor_at_major(&self, step: u16) -> u16 {
-        // d_M ≤ 255: 2·t·d_m + d_M ≤ 2·255·255 + 255, which fits u32 (and the quotient ≤ d_m).
-        let numerator = u32::from(step)
-            .wrapping_mul(u32::from(self.minor_len))
-            .wrapping_mul(2)
-            .wrapping_add(u32::from(self.major_len));
-        let denominator = u32::from(self.major_len).wrapping_mul(2);
-        u16::try_from(divide_floor(numerator, denominator)).unwrap_or(0)
-    }
-
-    /// The first step `t` with `m(t) ≥ minor`: `⌈(2·minor − 1)·d_M / (2·d_m)⌉` (0 for
-    /// `minor = 0`); `None` past the end (`minor > d_m`).
-    fn major_at_minor(&self, minor: u16) -> Option<u16> {
-        if minor > self.minor_len {
-            return None;
-        }
-        if minor == 0 {
-            return Some(0);
-        }
-        // 1 ≤ minor ≤ d_m ≤ 255: (2·minor − 1)·d_M ≤ 509·255, fits u32; d_m ≥ 1.
-        let numerator = u32::from(minor)
-            .wrapping_mul(2)
-            .wrapping_sub(1)
-            .wrapping_mul(u32::from(self.major_len));
-        let denominator = u32::from(self.minor_len).wrapping_mul(2);
-        // ⌈n / d⌉ = ⌊(n + d − 1) / d⌋, d ≥ 2; the sum is below 2^18.
-        let rounded_up = numerator.wrapping_add(denominator).wrapping_sub(1);
-        u16::try_from(divide_floor(rounded_up, denominator)).ok()
-    }
-
-    /// The column `step` cells from the start along x (for an x-major line) or the column of
-    /// minor offset `step` (for a y-major line).
-    fn offset_x(&self, step: u16) -> u16 {
-        if self.x_backward {
-            self.start.x.wrapping_sub(step)
-        } else {
-            self.start.x.wrapping_add(step)
-        }
-    }
-}
-
-/// `⌊numerator / denominator⌋`, 0 for a zero denominator; a 16-bit division when both fit.
-///
-/// A beam from the origin cell of a grid at most 255 cells wide is at most 128 cells long
-/// along each axis (the origin `⌊l_mmax/l_r⌋` is at most 127, and at most one more cell lies
-/// beyond it on the far side), so the numerators of [`Line::row_run`] stay below
-/// `2·128·128 + 255 < 2^16` and the AVR runs the cheaper 16-bit division.
-fn divide_floor(numerator: u32, denominator: u32) -> u32 {
-    match (u16::try_from(numerator), u16::try_from(denominator)) {
-        (Ok(numerator), Ok(denominator)) => {
-            u32::from(numerator.checked_div(denominator).unwrap_or(0))
-        }
-        _ => numerator.checked_div(denominator).unwrap_or(0),
     }
 }
 
@@ -298,25 +211,5 @@ mod tests {
         let left: Vec<Cell> = Line::new(Cell::new(3, 4), Cell::new(0, 4)).collect();
         assert_eq!(left.len(), 4);
         assert_eq!(left.last(), Some(&Cell::new(0, 4)));
-    }
-
-    #[test]
-    fn row_run_should_match_the_walk() {
-        for (sx, sy, ex, ey) in
-            [(5, 5, 0, 0), (5, 5, 10, 1), (5, 5, 1, 9), (5, 5, 5, 0), (0, 0, 9, 9), (7, 2, 0, 4)]
-        {
-            let line = Line::new(Cell::new(sx, sy), Cell::new(ex, ey));
-            let walked = cells(&line);
-            for row in 0..12 {
-                let in_row: Vec<u16> =
-                    walked.iter().filter(|cell| cell.y == row).map(|cell| cell.x).collect();
-                let expected =
-                    in_row.iter().min().map(|&first| (first, *in_row.iter().max().unwrap()));
-                assert_eq!(line.row_run(row), expected, "{sx},{sy}→{ex},{ey} row {row}");
-                if let Some((first, last)) = expected {
-                    assert_eq!(usize::from(last - first) + 1, in_row.len(), "a run is contiguous");
-                }
-            }
-        }
     }
 }

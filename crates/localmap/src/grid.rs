@@ -316,19 +316,17 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>, T: SineTable> TernaryGrid<B, T> {
 }
 
 /// Raises cell `index` of a packed 2-bit grid to at least `state`.
-///
-/// The masks are constants per position in the byte: the AVR shifts by a variable amount one
-/// bit at a time.
 pub(crate) fn raise(bytes: &mut [u8], index: u16, state: CellState) {
-    let Some(byte) = bytes.get_mut(usize::from(index >> 2)) else { return };
-    let bits = state.to_bits();
-    let (mask, value) = match index & 3 {
-        0 => (0b0000_0011, bits),
-        1 => (0b0000_1100, bits << 2),
-        2 => (0b0011_0000, bits << 4),
-        _ => (0b1100_0000, bits << 6),
-    };
-    // Both in place: comparing the masked bytes compares the states.
+    raise_field(bytes, index >> 2, (index & 3) << 1, 0b11, state.to_bits());
+}
+
+/// Raises the bit field `mask << shift` of byte `byte_index` to at least `value << shift`
+/// (`shift < 8`, `value ≤ mask`): one routine for the 1-bit and the 2-bit packing. Comparing
+/// the masked bytes in place compares the fields.
+pub(crate) fn raise_field(bytes: &mut [u8], byte_index: u16, shift: u16, mask: u8, value: u8) {
+    let Some(byte) = bytes.get_mut(usize::from(byte_index)) else { return };
+    let mask = mask.wrapping_shl(u32::from(shift));
+    let value = value.wrapping_shl(u32::from(shift));
     if value > *byte & mask {
         *byte = (*byte & !mask) | value;
     }

@@ -241,11 +241,6 @@ impl<T: SineTable> Rasteriser<T> {
         Cell { x: self.origin_cells, y: self.origin_cells }
     }
 
-    /// `⌊(2^16 − 1) / l_r⌋`, the reciprocal the divisions by `l_r` multiply with.
-    pub(crate) fn cell_reciprocal(&self) -> u16 {
-        self.cell_reciprocal
-    }
-
     /// The sine table.
     #[must_use]
     pub fn table(&self) -> &T {

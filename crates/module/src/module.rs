@@ -4,7 +4,7 @@ use emr_eeprom::{Directory, EepromRead, EepromWrite};
 use emr_mlp::Output;
 use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
-use emr_proto::request::{COMMIT_CHANGE_MODEL, SENSOR_COUNT, opcode};
+use emr_proto::request::{COMMIT_CHANGE_MODEL, OptionCommand, SENSOR_COUNT, opcode, option_key};
 use emr_proto::{
     BufferTooSmall, Distance, ErrorCode, ErrorReply, FaultReport, FaultSource, MAX_FRAME_LEN,
     MAX_PAYLOAD, Mcu, ModuleState, MotorCommand, MotorId, PROTOCOL_VERSION, Quality, RampConfig,
@@ -104,6 +104,55 @@ struct State {
     scan: Scan,
     /// Per motor: accumulated enabled milliseconds, and since when it is enabled.
     motor_on: [(u32, Option<u32>); 2],
+    /// The readings of the scan's current angle so far (step-and-measure mode).
+    angle: AngleReadings,
+    /// The options of protocol §3.11, in effect.
+    options: Options,
+    /// Per motor: since when it stands enabled (for the idle switch-off).
+    idle_since_ms: [Option<u32>; 2],
+}
+
+/// The options of protocol §3.11.
+#[derive(Debug, Clone, Copy)]
+struct Options {
+    /// The I²C slave address (key 1).
+    i2c_address: u8,
+    /// The drive mode's poll period, ms (key 2).
+    drive_poll_ms: u16,
+    /// Standing time before a stepper is reset to home and disabled, ms; 0 never (key 3).
+    motor_idle_off_ms: u16,
+}
+
+impl Options {
+    const DEFAULT: Self = Self { i2c_address: 0x2A, drive_poll_ms: 50, motor_idle_off_ms: 1000 };
+}
+
+/// Conversions in the burst behind one reading of a scan angle in step-and-measure mode: their
+/// median rejects the sensor's output spikes (about a millisecond each).
+const BURST: u8 = 3;
+
+/// From one reading of a scan angle to the next: the sensor's measuring cycle with the data
+/// sheets' tolerance (±25 %) and a millisecond, so that the next reading certainly comes from the
+/// next measurement.
+fn reading_gap_ms(model: u8) -> u32 {
+    scan::cycle_us(model) / 800 + 1
+}
+
+impl AngleReadings {
+    const NONE: Self = Self { taken: 0, sum: 0, noisy: false };
+}
+
+/// The readings of one scan angle in step-and-measure mode, one per measuring cycle: the
+/// sensor's noise changes from one measurement to the next, so only readings of different
+/// measurements average it out (docs/scanning.md).
+#[derive(Debug, Clone, Copy)]
+struct AngleReadings {
+    /// Readings taken (each the median of one burst).
+    taken: u8,
+    /// Their sum, in converter codes.
+    sum: u16,
+    /// Whether a burst rejected a spike.
+    noisy: bool,
 }
 
 impl Module {
@@ -139,6 +188,9 @@ impl Module {
                 unlocked_until_ms: None,
                 scan: Scan::UNSET,
                 motor_on: [(0, None); 2],
+                angle: AngleReadings::NONE,
+                options: Options::DEFAULT,
+                idle_since_ms: [None; 2],
             },
         }
     }
@@ -414,8 +466,7 @@ impl State {
             Request::Ranges { first } => self.ranges(board, first, payload),
             Request::Grid { kind, offset } => self.grid(board, kind, offset, payload),
             Request::Power(command) => Ok(written(self.power(board, command)?.emit(payload))),
-            // Valid requests whose part of the module is not built yet.
-            Request::Option(_) => Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
+            Request::Option(command) => self.option(command, payload),
         }
     }
 
@@ -770,20 +821,27 @@ impl State {
             MotorCommand::GoTo { position_steps } => position_steps,
             _ => 0,
         };
+        let fault_now = board.fault(motor);
         // Then the axis, in one critical section: whether to start the timer, a single step.
         let (start, step) = board
             .with_axis(motor, |axis| {
                 let mut start = false;
                 let mut step = None;
                 match command {
-                    MotorCommand::On => axis.enable(),
+                    MotorCommand::On => {
+                        // `m e` clears a latched fault once the driver no longer signals it.
+                        if !fault_now {
+                            axis.clear_fault();
+                        }
+                        axis.enable()?;
+                    }
                     MotorCommand::Off => start = axis.request_disable(),
                     MotorCommand::HalfStep => axis.set_half_step(true)?,
                     MotorCommand::FullStep => axis.set_half_step(false)?,
                     MotorCommand::Left => axis.set_right(false),
                     MotorCommand::Right => axis.set_right(true),
                     MotorCommand::Step => {
-                        axis.enable();
+                        axis.enable()?;
                         step = Some(axis.single_step()?);
                     }
                     MotorCommand::MoveTo { .. } | MotorCommand::GoTo { .. } => {
@@ -840,8 +898,29 @@ impl State {
                 self.flags = self.flags.with(StatusFlags::FAULT_LATCHED, true);
                 self.drive(board, motor);
             }
+            // The idle switch-off: standing enabled for the option's time (protocol §3.11).
+            let now = board.now_ms();
+            let standing = board.with_axis(motor, |a| a.enabled() && !a.is_moving());
+            let slot = &mut self.idle_since_ms[motor as usize];
+            match (*slot, standing) {
+                (_, false) => *slot = None,
+                (None, true) => *slot = Some(now),
+                (Some(since), true) => {
+                    let limit = self.options.motor_idle_off_ms;
+                    if limit != 0 && now.wrapping_sub(since) >= u32::from(limit) {
+                        *slot = None;
+                        board.with_axis(motor, Axis::request_disable_later);
+                    }
+                }
+            }
             if board.with_axis(motor, |a| a.disable_due()) {
-                self.finish_disable(board, motor);
+                // A move that ended off the driver's home state homes first.
+                if board.with_axis(motor, Axis::request_disable) {
+                    self.drive(board, motor);
+                    board.start_steps(motor);
+                } else {
+                    self.finish_disable(board, motor);
+                }
             }
         }
     }
@@ -939,7 +1018,8 @@ impl State {
             emr_proto::ScanMode::StepAndMeasure => {
                 let move_ms = u32::try_from(segment).unwrap_or(0) * 1000
                     / u32::from(ramp.start_rate_sps.max(1));
-                u32::from(points) * (u32::from(scan::settle_ms(model)) + move_ms)
+                let gaps = u32::from(config.samples.clamp(1, 15) - 1) * reading_gap_ms(model);
+                u32::from(points) * (u32::from(scan::settle_ms(model)) + move_ms + gaps)
             }
             emr_proto::ScanMode::Continuous => u32::from(points) * cycle_us / 1000 + 200,
         };
@@ -970,6 +1050,7 @@ impl State {
         self.supply.select(board, Some(sensors::power_line(SensorId::HEAD.number())));
         self.scan.phase = Phase::ToStart;
         self.scan.stored = 0;
+        self.angle = AngleReadings::NONE;
         self.scan.available = false;
         self.scan.taken_with = config;
         self.scan.started_ms = board.now_ms();
@@ -1014,7 +1095,25 @@ impl State {
                 if now.wrapping_sub(until_ms) > u32::MAX / 2 {
                     return; // not yet
                 }
-                self.take_sample(board, index, self.scan.point_cdeg(index));
+                // One reading per measurement (each a burst's median against spikes), the
+                // next a measuring cycle later; their mean is the angle's sample.
+                let reading = self.head_reading(board, BURST);
+                let angle = &mut self.angle;
+                if let Ok((raw, noisy)) = reading {
+                    angle.taken += 1;
+                    angle.sum += raw;
+                    angle.noisy |= noisy;
+                    if angle.taken < config.samples.clamp(1, 15) {
+                        return self.scan.phase = Phase::Settling {
+                            index,
+                            until_ms: now.wrapping_add(reading_gap_ms(model)),
+                        };
+                    }
+                }
+                let taken = u16::from(angle.taken.max(1));
+                let mean = reading.map(|_| ((angle.sum + taken / 2) / taken, angle.noisy));
+                self.angle = AngleReadings::NONE;
+                self.store_sample(board, index, self.scan.point_cdeg(index), mean);
                 let next = index + 1;
                 if next < config.points() {
                     head_move_to_cdeg(board, self.scan.point_cdeg(next));
@@ -1050,7 +1149,8 @@ impl State {
                 };
                 let per_rev = head_steps_per_rev(board);
                 let angle = motion::cdeg_from_steps(position - lag_steps, per_rev).unwrap_or(0);
-                self.take_sample(board, index, angle);
+                let reading = self.head_reading(board, config.samples);
+                self.store_sample(board, index, angle, reading);
                 let next = index + 1;
                 if next < config.points() && !standing {
                     Phase::Sweeping { index: next, base_ms }
@@ -1067,13 +1167,28 @@ impl State {
         };
     }
 
-    /// Measures the head sensor now and stores sample `index` at `angle_cdeg`.
-    #[inline(never)]
-    fn take_sample<B: Board>(&mut self, board: &mut B, index: u16, angle_cdeg: i32) {
-        let samples = self.scan.taken_with.samples;
+    /// The median of `burst` conversions of the head sensor, once its output is valid.
+    fn head_reading<B: Board>(
+        &mut self,
+        board: &mut B,
+        burst: u8,
+    ) -> Result<(u16, bool), sensors::ReadError> {
         let warm_up = self.warm_up_of(SensorId::HEAD);
         self.supply.ready(board, SensorId::HEAD.number(), warm_up);
-        let (range_mm, quality) = match sensors::median(board, SensorId::HEAD.number(), samples) {
+        sensors::median(board, SensorId::HEAD.number(), burst)
+    }
+
+    /// Converts the head sensor's reading (a code and whether a spike was rejected) and stores
+    /// it as sample `index` at `angle_cdeg`.
+    #[inline(never)]
+    fn store_sample<B: Board>(
+        &mut self,
+        board: &mut B,
+        index: u16,
+        angle_cdeg: i32,
+        reading: Result<(u16, bool), sensors::ReadError>,
+    ) {
+        let (range_mm, quality) = match reading {
             Ok((raw, noisy)) => {
                 let quality = Quality(0).with(Quality::NOISY, noisy);
                 match self.converter(board, SensorId::HEAD) {
@@ -1240,6 +1355,48 @@ impl State {
     }
 
     /// `p`: sensor power and the power report (protocol §3.10, §4.9).
+    /// `o`: reads or sets an option (protocol §3.11). Storing them in the EEPROM's start-up
+    /// variables (`o 0xFF`) is not built: it answers `NotImplemented`.
+    fn option(&mut self, command: OptionCommand, payload: &mut [u8; MAX_PAYLOAD]) -> Answer {
+        let options = &mut self.options;
+        let (key, value) = match command {
+            OptionCommand::Save => return Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
+            OptionCommand::Get { key } => (key, None),
+            OptionCommand::Set { key, value } => (key, Some(value)),
+        };
+        let current = match key {
+            option_key::I2C_ADDRESS => {
+                if let Some(value) = value {
+                    // Seed Table 8: 0x00–0x07 and 0x78–0x7F are reserved addresses.
+                    if !(0x08..=0x77).contains(&value) {
+                        return Err(ErrorReply::bad_argument(1));
+                    }
+                    options.i2c_address = value as u8;
+                }
+                u16::from(options.i2c_address)
+            }
+            option_key::DRIVE_POLL_MS => {
+                if let Some(value) = value {
+                    if value == 0 {
+                        return Err(ErrorReply::bad_argument(1));
+                    }
+                    options.drive_poll_ms = value;
+                }
+                options.drive_poll_ms
+            }
+            option_key::MOTOR_IDLE_OFF_MS => {
+                if let Some(value) = value {
+                    options.motor_idle_off_ms = value;
+                }
+                options.motor_idle_off_ms
+            }
+            _ => return Err(ErrorReply::bad_argument(0)),
+        };
+        payload[0] = key;
+        [payload[1], payload[2]] = current.to_le_bytes();
+        Ok(3)
+    }
+
     fn power<B: Board>(
         &mut self,
         board: &mut B,

@@ -303,17 +303,32 @@ impl Axis {
     }
 
     /// Switches the driver on.
-    pub fn enable(&mut self) {
+    ///
+    /// # Errors
+    /// [`MotionError::Fault`] while a fault is latched ([`Axis::clear_fault`] first).
+    pub fn enable(&mut self) -> Result<(), MotionError> {
+        if self.faulted() {
+            return Err(MotionError::Fault);
+        }
         self.disable_when_idle = false;
         self.flags = self.flags.with(MotorFlags::ENABLED, true);
+        Ok(())
+    }
+
+    /// Forgets a latched fault (the driver's fault signal has gone); the motor stays off.
+    pub fn clear_fault(&mut self) {
+        self.flags = self.flags.with(MotorFlags::FAULT, false);
     }
 
     /// `m a`: move to the driver's home state (the nearest phase 0), then let
     /// [`Axis::finish_disable`] reset and disable it (seed §6.5.3: the calibration survives).
     /// Returns whether a homing move was planned.
+    ///
+    /// While a move runs, the homing move follows it (see [`Axis::disable_due`]): the phase at
+    /// its end is not known yet.
     pub fn request_disable(&mut self) -> bool {
         self.disable_when_idle = true;
-        if !self.enabled() || self.phase == 0 {
+        if !self.enabled() || self.phase == 0 || self.is_moving() {
             return false;
         }
         // Steps of the current mode to the nearest home state.
@@ -324,6 +339,12 @@ impl Axis {
         let target = self.position_steps().saturating_add(delta);
         self.planner.move_to(target);
         true
+    }
+
+    /// Asks for a disable without planning anything now: [`Axis::disable_due`] turns true
+    /// once the motor stands (the idle switch-off, a disable asked during a move).
+    pub fn request_disable_later(&mut self) {
+        self.disable_when_idle = true;
     }
 
     /// Whether a disable is due now (asked for, and standing).
@@ -391,6 +412,7 @@ impl Axis {
             flags: self
                 .flags
                 .with(MotorFlags::MOVING, self.is_moving())
+                .with(MotorFlags::REDUCED_CURRENT, self.enabled() && !self.is_moving())
                 .with(MotorFlags::HOME, home),
             profile: self.config.profile,
             position_steps: self.position_steps(),
@@ -475,7 +497,7 @@ mod tests {
     fn disable_should_home_the_phase_first() {
         let mut axis = Axis::NEW;
         axis.install(&Axis::plan(&DEFAULT_RAMP).unwrap(), DEFAULT_RAMP).unwrap();
-        axis.enable();
+        axis.enable().unwrap();
         axis.set_right(true);
         for _ in 0..3 {
             axis.single_step().unwrap();

@@ -135,6 +135,8 @@ impl SimArgs {
         }
         let pose = match pose {
             Some(text) => Some(parse_pose(text).map_err(UsageError)?),
+            // The built-in room has a pose chosen for the demo; another room its own default.
+            None if room.is_none() => Some(emr_host::demo::DemoOptions::default_pose()),
             None => None,
         };
         Ok(Self { backend, mcu: "atmega328p".into(), firmware, room, pose, seed, sim_eeprom: None })

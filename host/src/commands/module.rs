@@ -376,6 +376,10 @@ pub struct ScanArgs {
     /// How the head moves.
     #[arg(long, value_enum)]
     mode: Option<Mode>,
+    /// Readings per angle: in step mode each from its own measurement (their mean is stored), in
+    /// continuous mode a burst whose median rejects spikes.
+    #[arg(long)]
+    samples: Option<u8>,
     /// Fetch the two-bit map (unknown / free / occupied) instead of the one-bit one.
     #[arg(long)]
     ternary: bool,
@@ -427,6 +431,12 @@ fn scan_config(args: &ScanArgs, base: ScanConfig) -> Result<ScanConfig> {
             usage!("--cell {cell}: expected centimetres above 0");
         }
         config.cell_mm = ((cell * 10.0).round() as u16).max(1);
+    }
+    if let Some(samples) = args.samples {
+        if !(1..=ScanConfig::MAX_SAMPLES).contains(&samples) {
+            usage!("--samples {samples}: expected 1 … {}", ScanConfig::MAX_SAMPLES);
+        }
+        config.samples = samples;
     }
     if let Some(mode) = args.mode {
         config.mode = match mode {
