@@ -855,7 +855,11 @@ impl State {
                 Ok((start, step))
             })
             .map_err(refuse)?;
-        if matches!(command, MotorCommand::Off) && !start {
+        // Off at a home state disables at once; during a move it waits (`motor_tasks`).
+        if matches!(command, MotorCommand::Off)
+            && !start
+            && !board.with_axis(motor, |a| a.is_moving())
+        {
             self.finish_disable(board, motor);
         }
         if let Some(step) = step {
@@ -900,7 +904,9 @@ impl State {
             }
             // The idle switch-off: standing enabled for the option's time (protocol §3.11).
             let now = board.now_ms();
-            let standing = board.with_axis(motor, |a| a.enabled() && !a.is_moving());
+            // Not during a scan: the head stands still between its angles on purpose.
+            let standing =
+                !self.scan.running() && board.with_axis(motor, |a| a.enabled() && !a.is_moving());
             let slot = &mut self.idle_since_ms[motor as usize];
             match (*slot, standing) {
                 (_, false) => *slot = None,

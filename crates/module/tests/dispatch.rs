@@ -198,3 +198,40 @@ proptest! {
         prop_assert!(matches!(last.outcome, Ok(Response::Status(_))));
     }
 }
+
+#[test]
+fn options_should_read_set_check_and_refuse_saving() {
+    use emr_proto::request::{OptionCommand, option_key};
+    let (mut module, mut board) = started();
+    let mut seq = 0u8;
+    let mut option = |command| {
+        seq += 1;
+        board.send_request(RequestFrame { seq, request: Request::Option(command) });
+        let frames = exchange(&mut module, &mut board);
+        match ResponseFrame::parse(&frames[0]).unwrap().outcome {
+            Ok(Response::OptionValue { key, value }) => Ok((key, value)),
+            Ok(other) => panic!("{other:?}"),
+            Err(reply) => Err(reply),
+        }
+    };
+    assert_eq!(option(OptionCommand::Get { key: option_key::I2C_ADDRESS }), Ok((1, 0x2A)));
+    assert_eq!(option(OptionCommand::Get { key: option_key::MOTOR_IDLE_OFF_MS }), Ok((3, 1000)));
+    assert_eq!(
+        option(OptionCommand::Set { key: option_key::I2C_ADDRESS, value: 0x31 }),
+        Ok((1, 0x31))
+    );
+    assert_eq!(option(OptionCommand::Get { key: option_key::I2C_ADDRESS }), Ok((1, 0x31)));
+    for reserved in [0x00, 0x07, 0x78, 0x7F, 0x100] {
+        assert_eq!(
+            option(OptionCommand::Set { key: option_key::I2C_ADDRESS, value: reserved }),
+            Err(ErrorReply::bad_argument(1)),
+            "{reserved:#x}"
+        );
+    }
+    assert_eq!(
+        option(OptionCommand::Set { key: option_key::DRIVE_POLL_MS, value: 0 }),
+        Err(ErrorReply::bad_argument(1))
+    );
+    assert_eq!(option(OptionCommand::Get { key: 9 }), Err(ErrorReply::bad_argument(0)));
+    assert_eq!(option(OptionCommand::Save), Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));
+}

@@ -161,3 +161,62 @@ fn a_driver_fault_should_switch_the_motor_off_and_be_reported() {
         Err(ErrorReply::new(ErrorCode::HardwareFault, emr_proto::FaultSource::Motor2 as u8))
     );
 }
+
+#[test]
+fn a_fault_should_clear_with_m_e_only_once_the_driver_stops_signalling_it() {
+    let mut bench = Bench::new();
+    bench.motor(MotorId::Two, MotorCommand::GoTo { position_steps: 300 }).unwrap();
+    bench.board.faults[1] = true;
+    bench.module.poll(&mut bench.board);
+    let fault =
+        Err(ErrorReply::new(ErrorCode::HardwareFault, emr_proto::FaultSource::Motor2 as u8));
+    assert_eq!(bench.motor(MotorId::Two, MotorCommand::On), fault, "still signalled");
+    assert_eq!(bench.motor(MotorId::Two, MotorCommand::Step), fault);
+    bench.board.faults[1] = false;
+    let status = bench.motor(MotorId::Two, MotorCommand::On).unwrap();
+    assert!(!status.flags.contains(MotorFlags::FAULT));
+    assert!(status.flags.contains(MotorFlags::ENABLED));
+    bench.motor(MotorId::Two, MotorCommand::GoTo { position_steps: 0 }).unwrap();
+}
+
+#[test]
+fn off_during_a_move_should_home_after_the_move_ends() {
+    let mut bench = Bench::new();
+    // 1601 full steps: the move ends half a phase cycle off the home state (phase 2 of 8).
+    bench.motor(MotorId::One, MotorCommand::GoTo { position_steps: 1601 }).unwrap();
+    let status = bench.motor(MotorId::One, MotorCommand::Off).unwrap();
+    assert!(status.flags.contains(MotorFlags::MOVING));
+    for _ in 0..4 {
+        bench.board.run_motors();
+        bench.module.poll(&mut bench.board);
+    }
+    let status = bench.motor(MotorId::One, MotorCommand::Query).unwrap();
+    assert!(!status.flags.contains(MotorFlags::ENABLED), "{status:?}");
+    assert!(status.flags.contains(MotorFlags::HOME), "{status:?}");
+    assert_eq!(status.position_steps % 4, 0, "{status:?}");
+    assert_eq!(status.position_steps.abs_diff(1601), 1, "the nearest home state");
+    assert_eq!(bench.board.resets[0], 1);
+}
+
+#[test]
+fn a_motor_standing_for_the_idle_time_should_be_homed_and_switched_off() {
+    let mut bench = Bench::new();
+    bench.motor(MotorId::One, MotorCommand::GoTo { position_steps: 8 }).unwrap();
+    bench.board.run_motors();
+    bench.module.poll(&mut bench.board);
+    // 0.9 s standing: still on (default option 3 is 1000 ms).
+    for _ in 0..9 {
+        bench.board.advance_us(100_000);
+        bench.module.poll(&mut bench.board);
+    }
+    let status = bench.motor(MotorId::One, MotorCommand::Query).unwrap();
+    assert!(status.flags.contains(MotorFlags::ENABLED | MotorFlags::REDUCED_CURRENT));
+    for _ in 0..3 {
+        bench.board.advance_us(100_000);
+        bench.module.poll(&mut bench.board);
+    }
+    let status = bench.motor(MotorId::One, MotorCommand::Query).unwrap();
+    assert!(!status.flags.contains(MotorFlags::ENABLED), "{status:?}");
+    assert_eq!(status.position_steps, 8, "already at a home state: no move");
+    assert_eq!(bench.board.resets[0], 1);
+}

@@ -8,7 +8,8 @@ use common::{Bench, image};
 use emr_eeprom::{adc_kind, sensor_model};
 use emr_localmap::{BuiltinSineTable, OccupancyGrid, Rasteriser, TernaryGrid};
 use emr_proto::{
-    ErrorCode, ErrorReply, GridKind, ModuleState, Quality, Request, Response, ScanConfig, ScanMode,
+    ErrorCode, ErrorReply, GridKind, ModuleState, MotorCommand, MotorFlags, MotorId, Quality,
+    Request, Response, ScanConfig, ScanMode,
 };
 
 fn scan_bench() -> Bench {
@@ -102,8 +103,14 @@ fn step_scan_should_store_every_point_and_rasterise_them_as_the_host_does() {
     }
     assert_eq!(whole_grid(&mut bench, GridKind::Occupancy), occupancy.as_bytes());
     assert_eq!(whole_grid(&mut bench, GridKind::Ternary), ternary.as_bytes());
-    // The head is back at zero.
+    // The head is back at zero, and a second later its motor is reset and off.
     let _ = BuiltinSineTable;
+    bench.run_ms(1500);
+    let frame = bench.ask(Request::Motor(MotorId::One, MotorCommand::Query)).unwrap();
+    let Response::Motor(motor) = Bench::response(&frame) else { panic!() };
+    assert_eq!(motor.position_steps, 0);
+    assert!(!motor.flags.contains(MotorFlags::ENABLED), "{motor:?}");
+    assert!(!motor.flags.contains(MotorFlags::MOVING), "{motor:?}");
 }
 
 #[test]
