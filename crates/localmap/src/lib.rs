@@ -56,8 +56,12 @@
 //! | [`Rasteriser::cell_of`] | 1 160 |
 //! | [`OccupancyGrid::insert`] | 1 100 |
 //! | [`TernaryGrid::insert`] (beams of about 20 cells) | 4 750 |
-//! | [`Rasteriser::stream`], 1 bit, 48 bytes around the origin row | 133 000 |
-//! | [`Rasteriser::stream`], 2 bits, 48 bytes: worst / all 22 chunks | 460 000 / 3.4 million |
+//! | [`Rasteriser::stream`], 1 bit, 48 bytes around the origin row | 122 000 ¹ |
+//! | [`Rasteriser::stream`], 2 bits, 48 bytes: worst / all 22 chunks | 598 000 / 12.0 million ¹ |
+//!
+//! ¹ With the firmware's `opt-level = "z"`, the readings in RAM (the firmware reads them from
+//! the EEPROM, ≈ 0.8 ms each over I²C). The stream walks every beam for every 2-bit chunk
+//! (one short routine for both kinds instead of a per-row closed form: 1.3 KB less flash).
 //!
 //! The AVR build and the host build gave the same grid bytes, in memory and streamed.
 //!

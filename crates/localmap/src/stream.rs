@@ -70,9 +70,13 @@ impl<T: SineTable> Rasteriser<T> {
         let left = usize::from(total_bytes.saturating_sub(offset_bytes));
         let Some(chunk) = out.get_mut(..left.min(out.len())) else { return 0 };
         chunk.fill(0);
+        let cells_per_byte: u16 = match kind {
+            GridKind::Occupancy => 8,
+            GridKind::Ternary => 4,
+        };
         // The chunk is not empty only if `offset_bytes` lies inside the grid (at most 8 128
         // bytes of a 1-bit grid, 16 256 of a 2-bit one): the first cell is below 2^16.
-        let first_cell = offset_bytes.wrapping_shl(cells_per_byte_log2(kind));
+        let first_cell = offset_bytes.wrapping_mul(cells_per_byte);
         for sample in samples {
             let beam = self.beam(sample.angle_cdeg, sample.range_mm);
             let end = beam.cells.end();
@@ -109,14 +113,6 @@ impl<T: SineTable> Rasteriser<T> {
             GridKind::Ternary => (relative >> 2, (relative & 3) << 1, 0b11, state.to_bits()),
         };
         raise_field(chunk, byte_index, shift, mask, value);
-    }
-}
-
-/// `log2` of the cells in one byte of a packed grid of `kind`: 8 or 4.
-fn cells_per_byte_log2(kind: GridKind) -> u32 {
-    match kind {
-        GridKind::Occupancy => 3,
-        GridKind::Ternary => 2,
     }
 }
 
