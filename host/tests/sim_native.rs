@@ -179,12 +179,13 @@ fn energy_accounts_should_add_up() {
 
     // The driver on and holding: reduced current (the module asserts it while standing),
     // two phases at the home position, 0.58 A each at 7 V, halved.
+    // (Half a second: after option 3's second standing, the module switches the motor off.)
     motor(&mut scanner, MotorCommand::On);
     let before = scanner.transport_mut().energy();
-    scanner.transport_mut().run_for(Duration::from_secs(1)).unwrap();
+    scanner.transport_mut().run_for(Duration::from_millis(500)).unwrap();
     let holding = scanner.transport_mut().energy();
     let seconds = holding.motor_enabled_s[0] - before.motor_enabled_s[0];
-    assert!((seconds - 1.0).abs() < 1e-6);
+    assert!((seconds - 0.5).abs() < 1e-6);
     let joules = holding.motors_j[0] - before.motors_j[0];
     assert!((joules - 2.0 * 0.58 * 7.0 * 0.5 * seconds).abs() < 1e-6, "{joules} J");
 
@@ -216,10 +217,17 @@ fn without_the_reduced_current_line_the_driver_should_hold_at_full_current() {
     let mut scanner = scanner(SimConfig::default());
     motor(&mut scanner, MotorCommand::On);
     let before = scanner.transport_mut().energy();
-    scanner.transport_mut().run_for(Duration::from_secs(1)).unwrap();
+    scanner.transport_mut().run_for(Duration::from_millis(500)).unwrap();
     let after = scanner.transport_mut().energy();
     let joules = after.motors_j[0] - before.motors_j[0];
-    assert!((joules - 2.0 * 0.58 * 7.0).abs() < 1e-6, "{joules} J");
+    assert!((joules - 2.0 * 0.58 * 7.0 * 0.5).abs() < 1e-6, "{joules} J");
+    // Standing on for option 3's time (1 s by default): reset to home and off, no more energy.
+    scanner.transport_mut().run_for(Duration::from_millis(600)).unwrap();
+    let off = scanner.transport_mut().energy();
+    scanner.transport_mut().run_for(Duration::from_secs(1)).unwrap();
+    let later = scanner.transport_mut().energy();
+    assert_eq!(later.motors_j[0], off.motors_j[0]);
+    assert!(off.motor_enabled_s[0] - before.motor_enabled_s[0] < 1.01, "{off:?}");
 }
 
 #[test]

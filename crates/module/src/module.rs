@@ -423,6 +423,8 @@ impl State {
             Request::Faults => {
                 let len = written(self.counters.emit(payload));
                 self.counters.flags = emr_proto::FaultFlags(0);
+                // Faulty inputs are tried again: the next reading latches them anew.
+                self.counters.faulty_sensors = 0;
                 Ok(len)
             }
             Request::Reset => {
@@ -601,16 +603,44 @@ impl State {
     ) -> Result<(u16, bool), ErrorReply> {
         let warm_up = self.warm_up_of(sensor);
         self.supply.ready(board, sensor.number(), warm_up);
-        sensors::median(board, sensor.number(), sensors::READ_SAMPLES).map_err(
-            |error| match error {
-                ReadError::NoConverter => {
-                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Converter as u8)
+        let reading =
+            sensors::median(board, sensor.number(), sensors::READ_SAMPLES).map_err(|error| {
+                match error {
+                    ReadError::NoConverter => {
+                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Converter as u8)
+                    }
+                    ReadError::Bus => {
+                        self.counters.flags =
+                            self.counters.flags.with(emr_proto::FaultFlags::I2C_BUS, true);
+                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::I2cBus as u8)
+                    }
+                    ReadError::Faulty => {
+                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8)
+                    }
                 }
-                ReadError::Bus => {
-                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::I2cBus as u8)
-                }
-            },
-        )
+            })?;
+        self.check_rails(board, sensor.number(), reading.0);
+        Ok(reading)
+    }
+
+    /// Latches a sensor fault when an input that has a network assigned (so a sensor is
+    /// expected there) reads at a rail: near 0 V (broken cable, dead sensor) or near the
+    /// reference (output shorted high). A Sharp sensor's output stays above about 0.1 V (a
+    /// target far beyond its range) and below 3.2 V. The input's supply is switched off and the fault is reported (`f`: `SENSOR`,
+    /// `faulty_sensors`); `b n` refuses the input until `f` has cleared it. Returns whether the
+    /// input is faulty.
+    #[inline(never)]
+    fn check_rails<B: Board>(&mut self, board: &mut B, input: u8, raw: u16) -> bool {
+        let index = usize::from(input - 1);
+        // About 20 mV and 4.9 V (a far wall reads 0.1 V, the output's peak 3.2 V).
+        let (low, high) = if input > 8 { (1, 250) } else { (4, 1000) };
+        let bit = 1u32 << index;
+        if (raw <= low || raw >= high) && self.slot_state(index) != SlotState::Empty {
+            self.counters.faulty_sensors |= bit;
+            self.counters.flags = self.counters.flags.with(emr_proto::FaultFlags::SENSOR, true);
+            self.supply.select(board, None);
+        }
+        self.counters.faulty_sensors & bit != 0
     }
 
     /// Raw readings (`u16::MAX` without a converter) or distances (0 without one) of every
@@ -647,6 +677,9 @@ impl State {
         sensor: SensorId,
     ) -> Result<Distance, ErrorReply> {
         let (raw, noisy) = self.raw_reading_with(board, sensor)?;
+        if self.counters.faulty_sensors & (1 << (sensor.number() - 1)) != 0 {
+            return Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
+        }
         let mut quality = Quality(0).with(Quality::NOISY, noisy);
         let output = match self.converter(board, sensor) {
             Ok(Some(converter)) => converter.convert(raw),
@@ -1077,6 +1110,12 @@ impl State {
         let standing = !board.with_axis(MotorId::One, |a| a.is_moving());
         let model = self.head_model();
         let settled = |now: u32| now.wrapping_add(u32::from(scan::settle_ms(model)));
+        let head_faulty = self.counters.faulty_sensors & 1 != 0;
+        let acquiring = !matches!(self.scan.phase, Phase::Idle | Phase::Returning);
+        if acquiring && (board.with_axis(MotorId::One, |a| a.faulted()) || head_faulty) {
+            self.abort_scan(board);
+            return;
+        }
         self.scan.phase = match self.scan.phase {
             Phase::Idle => return,
             Phase::ToStart if !standing => return,
@@ -1181,7 +1220,11 @@ impl State {
     ) -> Result<(u16, bool), sensors::ReadError> {
         let warm_up = self.warm_up_of(SensorId::HEAD);
         self.supply.ready(board, SensorId::HEAD.number(), warm_up);
-        sensors::median(board, SensorId::HEAD.number(), burst)
+        let reading = sensors::median(board, SensorId::HEAD.number(), burst)?;
+        if self.check_rails(board, SensorId::HEAD.number(), reading.0) {
+            return Err(sensors::ReadError::Faulty);
+        }
+        Ok(reading)
     }
 
     /// Converts the head sensor's reading (a code and whether a spike was rejected) and stores
@@ -1233,6 +1276,25 @@ impl State {
         self.scan.available = self.store_map(board).is_ok();
         head_move(board, 0);
         Phase::Returning
+    }
+
+    /// Ends a scan that a fault interrupted (the head motor's, the head sensor's): the sensor
+    /// off, no map, `SCAN_ABORTED` in the fault report; a working head goes back to zero.
+    #[inline(never)]
+    fn abort_scan<B: Board>(&mut self, board: &mut B) {
+        self.supply.select(board, None);
+        self.scan.available = false;
+        self.scan.last_ms = board.now_ms().wrapping_sub(self.scan.started_ms);
+        self.counters.flags = self.counters.flags.with(emr_proto::FaultFlags::SCAN_ABORTED, true);
+        self.angle = AngleReadings::NONE;
+        self.scan.phase = if board.with_axis(MotorId::One, |a| a.faulted()) {
+            self.restore_ramp(board);
+            Phase::Idle
+        } else {
+            board.with_axis(MotorId::One, Axis::stop);
+            head_move(board, 0);
+            Phase::Returning
+        };
     }
 
     /// The motor's own ramp back after a continuous scan's sweep ramp.

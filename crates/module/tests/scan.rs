@@ -156,3 +156,48 @@ fn a_map_too_large_for_the_eeprom_should_be_refused() {
     let coarse = ScanConfig { cell_mm: 100, ..emr_module::scan::DEFAULT_CONFIG };
     assert!(bench.ask(Request::SetScanConfig(coarse)).is_ok());
 }
+
+fn faults(bench: &mut Bench) -> emr_proto::FaultReport {
+    let frame = bench.ask(Request::Faults).unwrap();
+    let Response::Faults(report) = Bench::response(&frame) else { panic!() };
+    report
+}
+
+#[test]
+fn a_head_motor_fault_should_abort_the_scan_cleanly() {
+    let mut bench = scan_bench();
+    bench.ask(Request::Scan).unwrap();
+    bench.run_ms(2000);
+    assert_eq!(bench.status().state, ModuleState::Scanning);
+    bench.board.faults[0] = true;
+    bench.run_ms(50);
+    let status = bench.status();
+    assert_eq!(status.state, ModuleState::Ready, "{status:?}");
+    assert_eq!(bench.board.power_line, None, "the head sensor is off");
+    let report = faults(&mut bench);
+    assert!(report.flags.contains(emr_proto::FaultFlags::SCAN_ABORTED), "{report:?}");
+    assert!(report.flags.contains(emr_proto::FaultFlags::MOTOR_1), "{report:?}");
+    // No map from the broken scan; other requests are served again.
+    assert_eq!(
+        bench.ask(Request::Grid { kind: GridKind::Occupancy, offset: 0 }),
+        Err(ErrorReply::new(ErrorCode::NoData, 0))
+    );
+}
+
+#[test]
+fn a_head_sensor_at_a_rail_should_abort_the_scan_and_bring_the_head_back() {
+    let mut bench = scan_bench();
+    bench.ask(Request::Scan).unwrap();
+    bench.run_ms(2000);
+    bench.board.adc[0] = Some(0);
+    bench.run_ms(3000);
+    let status = bench.status();
+    assert_eq!(status.state, ModuleState::Ready, "{status:?}");
+    let report = faults(&mut bench);
+    assert!(report.flags.contains(emr_proto::FaultFlags::SCAN_ABORTED), "{report:?}");
+    assert!(report.flags.contains(emr_proto::FaultFlags::SENSOR), "{report:?}");
+    assert_eq!(report.faulty_sensors, 1);
+    let frame = bench.ask(Request::Motor(MotorId::One, MotorCommand::Query)).unwrap();
+    let Response::Motor(motor) = Bench::response(&frame) else { panic!() };
+    assert_eq!(motor.position_steps, 0, "the head is back at zero");
+}

@@ -6,8 +6,8 @@ use emr_eeprom::{Directory, adc_kind, layout, sensor_model};
 use emr_mlp::Output;
 use emr_module::{Identity, Module};
 use emr_proto::{
-    ErrorCode, ErrorReply, FaultSource, Mcu, Quality, Request, ResetCause, Response, SensorId,
-    SlotState, StatusFlags,
+    ErrorCode, ErrorReply, FaultFlags, FaultSource, Mcu, Quality, Request, ResetCause, Response,
+    SensorId, SlotState, StatusFlags,
 };
 
 mod common;
@@ -89,7 +89,8 @@ fn uploaded_image_should_convert_exactly_like_the_network() {
     assert_eq!(status.slots.get(1), SlotState::ValidA);
     assert_eq!(status.slots.get(2), SlotState::Empty);
     assert!(!status.flags.contains(StatusFlags::EEPROM_UNLOCKED), "the commit locks again");
-    for code in [0, 99, 100, 101, 250, 600, 699, 700, 701, 900, 901, 1023] {
+    // (Codes at the rails are a sensor fault: see the next test.)
+    for code in [5, 99, 100, 101, 250, 600, 699, 700, 701, 900, 901, 999] {
         bench.board.adc[0] = Some(code);
         let distance = bench.distance(1).unwrap();
         match network_output(&image, code) {
@@ -212,4 +213,35 @@ fn corrupt_directory_slots_should_be_reported_at_start_up() {
     assert_eq!(bench.status().slots.get(0), SlotState::BadCrc);
     let distance = bench.distance(1).unwrap();
     assert!(distance.quality.contains(Quality::NO_IMAGE));
+}
+
+#[test]
+fn a_sensor_reading_at_a_rail_should_be_switched_off_and_reported() {
+    let mut bench = Bench::new();
+    let image = image(sensor_model::GP2Y0A02YK0F, adc_kind::AVR_10BIT_5V);
+    bench.upload(0, sensor_model::GP2Y0A02YK0F, 0b1, 0, &image).unwrap();
+    let faults = |bench: &mut Bench| {
+        let frame = bench.ask(Request::Faults).unwrap();
+        let Response::Faults(report) = Bench::response(&frame) else { panic!() };
+        report
+    };
+    // Input 1 has a network: 0 V there is a broken cable. Input 2 has none: 0 V is no sensor.
+    bench.board.adc[0] = Some(3);
+    bench.board.adc[1] = Some(0);
+    let fault = Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
+    assert_eq!(bench.distance(1).map(|d| d.raw), fault);
+    assert_eq!(bench.board.power_line, None, "its supply is off");
+    assert!(bench.distance(2).is_ok());
+    let report = faults(&mut bench);
+    assert!(report.flags.contains(FaultFlags::SENSOR), "{report:?}");
+    assert_eq!(report.faulty_sensors, 0b1);
+    // Still faulty after `f` when the reading stays there; a good reading after `f` is used.
+    assert_eq!(bench.distance(1).map(|d| d.raw), fault);
+    faults(&mut bench);
+    bench.board.adc[0] = Some(1015);
+    assert_eq!(bench.distance(1).map(|d| d.raw), fault, "shorted to the supply");
+    faults(&mut bench);
+    bench.board.adc[0] = Some(400);
+    assert_eq!(bench.distance(1).unwrap().raw, 400);
+    assert_eq!(faults(&mut bench).faulty_sensors, 0);
 }
