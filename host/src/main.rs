@@ -30,7 +30,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// List the sensor models and their datasheet facts.
-    Models,
+    Models(ModelsArgs),
     /// Fit a calibration file (or a model's typical curve) with both fit methods.
     Fit(FitArgs),
     /// Train a conversion network and write its EEPROM image and a report.
@@ -98,6 +98,13 @@ struct FitArgs {
 }
 
 #[derive(clap::Args)]
+struct ModelsArgs {
+    /// Print the models as a JSON array.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
 struct TrainArgs {
     /// Sensor model (image id, rated range, and the typical curve unless --csv is given).
     #[arg(long)]
@@ -129,6 +136,9 @@ struct TrainArgs {
     /// Most epochs.
     #[arg(long, default_value_t = TrainOptions::default().max_epochs)]
     epochs: u32,
+    /// Print the report's summary fields as JSON (the per-code results stay in --report).
+    #[arg(long)]
+    json: bool,
 }
 
 /// What `emr eeprom` does.
@@ -179,7 +189,7 @@ struct MapArgs {
 
 fn main() -> ExitCode {
     let outcome = match Cli::parse().command {
-        Command::Models => models(),
+        Command::Models(args) => models(&args),
         Command::Fit(args) => fit(&args),
         Command::Train(args) => train(&args),
         Command::Demo(args) => commands::demo::run(&args),
@@ -216,7 +226,31 @@ fn reading_unit(reading: Reading) -> ReadingUnit {
     }
 }
 
-fn models() -> Result<()> {
+fn models(args: &ModelsArgs) -> Result<()> {
+    if args.json {
+        let models: Vec<_> = SensorModel::ALL
+            .iter()
+            .map(|model| {
+                let spec = model.spec();
+                let (peak_cm, peak_v) = model.curve().peak();
+                serde_json::json!({
+                    "name": spec.name,
+                    "id": spec.id,
+                    "rated_range_cm": [spec.rated_min_cm, spec.rated_max_cm],
+                    "peak_cm": peak_cm,
+                    "peak_v": peak_v,
+                    "measuring_cycle_ms": spec.measuring_cycle_ms,
+                    "measuring_cycle_tolerance_ms": spec.measuring_cycle_tolerance_ms,
+                    "output_delay_max_ms": spec.output_delay_max_ms,
+                    "supply_typ_ma": spec.supply_typ_ma,
+                    "supply_max_ma": spec.supply_max_ma,
+                    "near_branch_assumed": spec.near_branch_assumed,
+                })
+            })
+            .collect();
+        outln!("{}", serde_json::to_string_pretty(&models)?);
+        return Ok(());
+    }
     for model in SensorModel::ALL {
         let spec = model.spec();
         let (peak_cm, peak_v) = model.curve().peak();
@@ -333,6 +367,15 @@ fn train(args: &TrainArgs) -> Result<()> {
     if let Some(dir) = &args.plots {
         emr_host::plot::plot_training(dir, &outcome.evaluation)
             .with_context(|| format!("plotting into {}", dir.display()))?;
+    }
+    if args.json {
+        let mut summary = serde_json::to_value(&report)?;
+        if let Some(object) = summary.as_object_mut() {
+            object.remove("per_code");
+            object.insert("image".into(), args.out.display().to_string().into());
+        }
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
     }
     outln!(
         "{} {}: {} of {} codes exact, max {:.3} cm, RMS {:.3} cm, {} weight bytes, {:.2} s",
