@@ -18,7 +18,7 @@
 //!
 //! The cosine is the sine of `90° − r`, whose index and fraction follow from `i` and `f`
 //! without a second split. Cost for the pair (sine and cosine, as the rasteriser needs them):
-//! four table reads, three 16×16→32 multiplications done as 8×8-bit products, shifts and adds;
+//! four table reads, three 16×16→32 multiplications, shifts and adds;
 //! no division, no `i64`, no float.
 //!
 //! # Accuracy
@@ -268,20 +268,15 @@ pub(crate) fn normalise_turn(angle_cdeg: i16) -> u16 {
     u16::try_from(turn).unwrap_or(0)
 }
 
-/// `a · b` without overflow, from four 8×8-bit products.
+/// `a · b` without overflow.
 ///
-/// The AVR multiplies 8 × 8 bits in hardware; a plain `u32` product calls a 32 × 32-bit
-/// routine. Exact (checked against `u32` multiplication in the tests).
+/// One routine for every 16 × 16 → 32-bit product of the crate: on the AVR it is a call of
+/// libgcc's `__mulsi3` (hardware 8 × 8-bit multiplies, about 30 cycles), which the firmware
+/// links anyway.
+#[inline(never)]
 pub(crate) fn mul_u16_wide(a: u16, b: u16) -> u32 {
-    let [a_low, a_high] = a.to_le_bytes();
-    let [b_low, b_high] = b.to_le_bytes();
-    // Each 8 × 8-bit product is below 2^16; the two middle ones sum below 2^17.
-    let low = u16::from(a_low).wrapping_mul(u16::from(b_low));
-    let high = u16::from(a_high).wrapping_mul(u16::from(b_high));
-    let middle = u32::from(u16::from(a_low).wrapping_mul(u16::from(b_high)))
-        .wrapping_add(u32::from(u16::from(a_high).wrapping_mul(u16::from(b_low))));
-    // The sum is a · b < 2^32: no wrap.
-    (u32::from(high) << 16).wrapping_add(middle << 8).wrapping_add(u32::from(low))
+    // Both factors are below 2^16: the product is below 2^32.
+    u32::from(a).wrapping_mul(u32::from(b))
 }
 
 /// `⌊value / 2^16⌋`: the high half, by taking bytes (no shift, no check).
