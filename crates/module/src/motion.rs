@@ -12,6 +12,7 @@
 //! degree, positive clockwise seen from above (the local map's convention), and a step
 //! "right" (clockwise) counts up.
 
+use emr_gear::{Drive, GearTrain, Motor, Stage, StepMode, gcd};
 use emr_proto::{MotorFlags, MotorStatus, RampConfig, RampProfile};
 use emr_ramp::{Direction, Params, PlanError, Planner, Profile};
 
@@ -22,9 +23,25 @@ pub const TIMER_HZ: u32 = 250_000;
 /// state is phase 0.
 pub const PHASES: u8 = 8;
 
-/// The head's drive: seed §3.2.2, gears 10/40 · 5/80 behind a 3.6° (100 steps per revolution)
-/// motor, 1:64, 0.05625° per full step.
-pub const HEAD_FULL_STEPS_PER_REV: u32 = 6400;
+/// The head's drive: seed §3.2.2, gears 10/40 · 5/80 behind a 3.6° (25 pole pairs, 2 phases)
+/// motor in full-step mode, 1:64, 0.05625° per step. Worked out by `emr_gear` when the module
+/// is compiled: the firmware carries only the result.
+pub const HEAD_DRIVE: Drive = {
+    let Ok(motor) = Motor::try_new(25, 2, StepMode::Full) else { panic!("motor") };
+    let Ok(train) = GearTrain::try_new(&[Stage::new(10, 40), Stage::new(5, 80)]) else {
+        panic!("gear train")
+    };
+    let Ok(drive) = Drive::try_new(motor, train) else { panic!("drive") };
+    drive
+};
+
+/// Full steps per head revolution of [`HEAD_DRIVE`]: 6400.
+pub const HEAD_FULL_STEPS_PER_REV: u32 = {
+    let steps = HEAD_DRIVE.head_steps_per_rev();
+    assert!(steps.is_integer(), "a whole number of steps per head revolution");
+    steps.numerator()
+};
+const _: () = assert!(HEAD_FULL_STEPS_PER_REV == 6400);
 
 /// The ramp a motor starts with (and returns to when the start-up variables hold none).
 ///
@@ -466,15 +483,6 @@ fn scale_round(value: i32, numerator: u32, denominator: u32) -> Option<i32> {
     }
     let twice = value.wrapping_mul(numerator_i32).wrapping_mul(2).wrapping_add(denominator_i32);
     twice.checked_div_euclid(denominator_i32.checked_add(denominator_i32)?)
-}
-
-const fn gcd(mut a: u32, mut b: u32) -> u32 {
-    while b != 0 {
-        let r = a % b;
-        a = b;
-        b = r;
-    }
-    if a == 0 { 1 } else { a }
 }
 
 #[cfg(test)]
