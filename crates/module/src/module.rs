@@ -855,6 +855,14 @@ impl State {
             _ => 0,
         };
         let fault_now = board.fault(motor);
+        if matches!(command, MotorCommand::On)
+            && !fault_now
+            && board.with_axis(motor, |a| a.faulted())
+        {
+            // The interrupted move's rest is dropped: the planner is rebuilt at rest, in place.
+            let config = board.with_axis(motor, |a| a.config());
+            configure_axis(board, motor, &config, config).map_err(refuse)?;
+        }
         // Then the axis, in one critical section: whether to start the timer, a single step.
         let (start, step) = board
             .with_axis(motor, |axis| {

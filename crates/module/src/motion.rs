@@ -181,7 +181,8 @@ impl Axis {
     /// Whether a move is running (a step is planned or the timer still steps).
     #[must_use]
     pub fn is_moving(&self) -> bool {
-        self.running || !self.planner.is_idle()
+        // A fault ends the move at once: the plan's rest is abandoned (see `latch_fault`).
+        self.running || (!self.faulted() && !self.planner.is_idle())
     }
 
     /// Steps the planner needs to reach its cruise rate from the start-stop rate.
@@ -252,6 +253,10 @@ impl Axis {
     /// is over (the interrupt then stops). Constant time: the planner's walk and a phase
     /// update.
     pub fn next_step(&mut self) -> Option<StepOut> {
+        if self.faulted() {
+            self.running = false;
+            return None;
+        }
         match self.planner.next_interval() {
             Some(step) => {
                 self.advance_phase(step.direction);
@@ -332,9 +337,13 @@ impl Axis {
         Ok(())
     }
 
-    /// Forgets a latched fault (the driver's fault signal has gone); the motor stays off.
+    /// Forgets a latched fault (the driver's fault signal has gone); the motor stays off. Only
+    /// once the planner is at rest again ([`Axis::configure`] rebuilds it there): the move the
+    /// fault interrupted must not resume.
     pub fn clear_fault(&mut self) {
-        self.flags = self.flags.with(MotorFlags::FAULT, false);
+        if self.planner.is_idle() {
+            self.flags = self.flags.with(MotorFlags::FAULT, false);
+        }
     }
 
     /// `m a`: move to the driver's home state (the nearest phase 0), then let
@@ -414,8 +423,9 @@ impl Axis {
 
     /// Latches a driver fault: the motor stops at once and is switched off.
     pub fn latch_fault(&mut self) {
-        let position = self.planner.position_steps();
-        self.planner.set_position(position);
+        // The step interrupt asks `next_step` for its next step and gets none: the motor stops
+        // where it is, and the position (the steps handed out) stays right. The rest of the
+        // plan stays in the planner until `configure` rebuilds it at rest.
         self.flags = self.flags.with(MotorFlags::FAULT, true).with(MotorFlags::ENABLED, false);
     }
 

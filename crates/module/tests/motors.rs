@@ -166,8 +166,15 @@ fn a_driver_fault_should_switch_the_motor_off_and_be_reported() {
 fn a_fault_should_clear_with_m_e_only_once_the_driver_stops_signalling_it() {
     let mut bench = Bench::new();
     bench.motor(MotorId::Two, MotorCommand::GoTo { position_steps: 300 }).unwrap();
+    bench.board.advance_us(50_000);
     bench.board.faults[1] = true;
     bench.module.poll(&mut bench.board);
+    // The step interrupt finds no next step: the motor stops where it is, short of the target.
+    bench.board.run_motors();
+    let stopped = bench.motor(MotorId::Two, MotorCommand::Query).unwrap();
+    assert!(!stopped.flags.contains(MotorFlags::MOVING), "{stopped:?}");
+    assert!((1..300).contains(&stopped.position_steps), "{stopped:?}");
+    assert_eq!(stopped.position_steps as usize, bench.board.steps[1].len());
     let fault =
         Err(ErrorReply::new(ErrorCode::HardwareFault, emr_proto::FaultSource::Motor2 as u8));
     assert_eq!(bench.motor(MotorId::Two, MotorCommand::On), fault, "still signalled");
@@ -176,7 +183,11 @@ fn a_fault_should_clear_with_m_e_only_once_the_driver_stops_signalling_it() {
     let status = bench.motor(MotorId::Two, MotorCommand::On).unwrap();
     assert!(!status.flags.contains(MotorFlags::FAULT));
     assert!(status.flags.contains(MotorFlags::ENABLED));
+    assert!(!status.flags.contains(MotorFlags::MOVING), "the old move does not resume");
+    assert_eq!(status.position_steps, stopped.position_steps);
     bench.motor(MotorId::Two, MotorCommand::GoTo { position_steps: 0 }).unwrap();
+    bench.board.run_motors();
+    assert_eq!(bench.motor(MotorId::Two, MotorCommand::Query).unwrap().position_steps, 0);
 }
 
 #[test]
