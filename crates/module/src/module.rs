@@ -189,7 +189,9 @@ impl Module {
                 scan: Scan::UNSET,
                 motor_on: [(0, None); 2],
                 angle: AngleReadings::NONE,
-                options: Options::DEFAULT,
+                // Zero here, the defaults at `start`: a non-zero byte would move the whole
+                // module from `.bss` to `.data`, and its image into the flash.
+                options: Options { i2c_address: 0, drive_poll_ms: 0, motor_idle_off_ms: 0 },
                 idle_since_ms: [None; 2],
             },
         }
@@ -219,6 +221,7 @@ impl Module {
             let _ = configure_axis(board, motor, &config, config);
             board.set_driver(motor, false, false, false);
         }
+        state.options = Options::DEFAULT;
         state.state = ModuleState::Ready;
         let len = state.status(board, self.reply.payload());
         self.reply.finish_in_place(EVENT_SEQ, opcode::READY, len);
