@@ -137,3 +137,172 @@ impl Sim {
 pub fn millivolts_for_code(code: u16) -> u32 {
     (u32::from(code) * 5000).div_ceil(1023)
 }
+
+/// The firmware ELF the fault tests run: `$EMR_FIRMWARE_DIR/emr-firmware-<mcu>.elf` when that
+/// variable is set (a build kept elsewhere), else the one `cargo xtask firmware` leaves
+/// ([`firmware_elf`]).
+#[must_use]
+pub fn test_firmware(mcu: Mcu) -> PathBuf {
+    match std::env::var_os("EMR_FIRMWARE_DIR") {
+        Some(dir) => PathBuf::from(dir).join(format!("emr-firmware-{}.elf", mcu.name())),
+        None => firmware_elf(mcu),
+    }
+}
+
+/// Whether the ELF for `mcu` ([`test_firmware`]) is there. Without it a test says so and is
+/// skipped, unless `EMR_REQUIRE_FIRMWARE=1`, which makes a missing ELF a failure (CI).
+///
+/// # Panics
+/// When the ELF is missing and `EMR_REQUIRE_FIRMWARE=1`.
+#[must_use]
+pub fn firmware_present(mcu: Mcu) -> bool {
+    let elf = test_firmware(mcu);
+    if elf.exists() {
+        return true;
+    }
+    let message = format!(
+        "{} is missing: build it with `cargo xtask firmware --mcu {}`",
+        elf.display(),
+        mcu.name()
+    );
+    if std::env::var_os("EMR_REQUIRE_FIRMWARE").is_some_and(|v| v == "1") {
+        panic!("{message}");
+    }
+    eprintln!("SKIPPED: {message} (EMR_REQUIRE_FIRMWARE=1 makes this a failure)");
+    false
+}
+
+impl Sim {
+    /// Loads [`test_firmware`] for `mcu`, lets `prepare` change the MCU before its first
+    /// instruction (paint its SRAM, say), puts `devices` on the I²C bus, and runs until the
+    /// ready event (returned).
+    ///
+    /// # Panics
+    /// When the ELF cannot be loaded or the firmware does not announce itself within 2 s.
+    #[must_use]
+    pub fn start(
+        mcu: Mcu,
+        devices: Vec<Box<dyn emr_avrsim::TwiDevice>>,
+        prepare: impl FnOnce(&mut Avr),
+    ) -> (Self, Vec<u8>) {
+        let elf = test_firmware(mcu);
+        let mut avr = Avr::load(mcu, &elf).unwrap_or_else(|e| panic!("{e}"));
+        prepare(&mut avr);
+        for device in devices {
+            avr.attach_twi(device);
+        }
+        let mut sim = Self { avr, decoder: Decoder::new(), frames: Default::default(), seq: 0 };
+        let ready = sim.next_frame(2000).expect("the firmware announces readiness");
+        (sim, ready)
+    }
+
+    /// Runs until the module's ready event (a restart) or `max_ms` of simulated time; frames
+    /// before it are dropped. Returns the event.
+    ///
+    /// # Errors
+    /// [`SimError::Timeout`] or a crash.
+    pub fn next_ready(&mut self, max_ms: u64) -> Result<Vec<u8>, SimError> {
+        // The cycle counter restarts at a reset: count the time in slices instead.
+        let mut left_ms = max_ms;
+        loop {
+            match self.next_frame(1) {
+                Ok(frame) if frame.first() == Some(&0) && frame.get(1) == Some(&0xA1) => {
+                    return Ok(frame);
+                }
+                Ok(_) => {}
+                Err(SimError::Timeout { .. }) if left_ms > 0 => left_ms -= 1,
+                Err(error) => return Err(error),
+            }
+        }
+    }
+
+    /// Sends `request` and returns the decoded outcome of its response (see [`Sim::request`]).
+    ///
+    /// # Panics
+    /// As [`Sim::request`], and when the response does not parse.
+    pub fn outcome(
+        &mut self,
+        request: Request<'_>,
+    ) -> Result<OwnedResponse, emr_proto::ErrorReply> {
+        let frame = self.request(request);
+        let parsed = ResponseFrame::parse(&frame).expect("a well-formed response");
+        match parsed.outcome {
+            Ok(_) => Ok(OwnedResponse(frame)),
+            Err(reply) => Err(reply),
+        }
+    }
+}
+
+/// A successful response frame, kept as its bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OwnedResponse(pub Vec<u8>);
+
+impl OwnedResponse {
+    /// The response, parsed again.
+    ///
+    /// # Panics
+    /// Never for a frame [`Sim::outcome`] accepted.
+    #[must_use]
+    pub fn response(&self) -> emr_proto::Response<'_> {
+        ResponseFrame::parse(&self.0).expect("parsed before").outcome.expect("a success")
+    }
+}
+
+/// The address of the first symbol of `elf` whose (mangled) name contains `needle`, read with
+/// `avr-nm` (binutils-avr).
+///
+/// # Panics
+/// When `avr-nm` cannot run or prints garbage.
+#[must_use]
+pub fn symbol_address(elf: &std::path::Path, needle: &str) -> Option<u32> {
+    symbols(elf).into_iter().find(|s| s.name.contains(needle)).map(|s| s.address)
+}
+
+/// One entry of an ELF's symbol table.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Symbol {
+    /// Its value (a byte address; data addresses carry simavr's `0x800000` offset).
+    pub address: u32,
+    /// Its size in bytes, 0 where the table gives none.
+    pub size: u32,
+    /// `avr-nm`'s type letter (`t`/`T` code, `b`/`B` bss, `d`/`D` data, …).
+    pub kind: char,
+    /// The mangled name.
+    pub name: String,
+}
+
+/// Every symbol of `elf`, from `avr-nm -S`.
+///
+/// # Panics
+/// When `avr-nm` cannot run or fails.
+#[must_use]
+pub fn symbols(elf: &std::path::Path) -> Vec<Symbol> {
+    let output = std::process::Command::new("avr-nm")
+        .arg("-S")
+        .arg(elf)
+        .output()
+        .unwrap_or_else(|e| panic!("avr-nm (binutils-avr) cannot run: {e}"));
+    assert!(output.status.success(), "avr-nm failed on {}", elf.display());
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let hex = |text: &str| u32::from_str_radix(text, 16).ok();
+            match fields[..] {
+                [address, size, kind, name] => Some(Symbol {
+                    address: hex(address)?,
+                    size: hex(size)?,
+                    kind: kind.chars().next()?,
+                    name: name.to_string(),
+                }),
+                [address, kind, name] => Some(Symbol {
+                    address: hex(address)?,
+                    size: 0,
+                    kind: kind.chars().next()?,
+                    name: name.to_string(),
+                }),
+                _ => None,
+            }
+        })
+        .collect()
+}

@@ -122,3 +122,5 @@ pub struct Edge {
 mod simulator;
 #[cfg(feature = "simulator")]
 pub use simulator::*;
+#[cfg(feature = "simulator")]
+pub mod faults;

@@ -443,6 +443,11 @@ impl Avr {
     pub fn pc(&self) -> u32 {
         self.core().pc
     }
+
+    /// The simavr core, for the fault injection of `crate::faults`.
+    pub(crate) fn raw_core(&mut self) -> *mut ffi::avr_t {
+        self.avr.as_ptr()
+    }
 }
 
 impl Drop for Avr {
