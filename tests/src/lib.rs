@@ -306,3 +306,284 @@ pub fn symbols(elf: &std::path::Path) -> Vec<Symbol> {
         })
         .collect()
 }
+
+/// The simulated board (`emr_host::sim`) on either backend, spoken to in frames, its time
+/// simulated: the fault tests run the same steps on the host build of the module and on the
+/// firmware in simavr.
+pub struct BoardSim {
+    /// The simulated module and its board model.
+    pub sim: emr_host::sim::SimModule,
+    seq: u8,
+}
+
+/// The backends a fault test runs on: the host build always, the firmware when its ELF is
+/// there ([`firmware_present`]).
+#[must_use]
+pub fn backends() -> Vec<emr_host::sim::Backend> {
+    let mut backends = vec![emr_host::sim::Backend::Native];
+    if firmware_present(Mcu::Atmega328p) {
+        backends
+            .push(emr_host::sim::Backend::Avr { firmware: Some(test_firmware(Mcu::Atmega328p)) });
+    }
+    backends
+}
+
+/// A short name of a backend for messages.
+#[must_use]
+pub fn backend_name(backend: &emr_host::sim::Backend) -> &'static str {
+    match backend {
+        emr_host::sim::Backend::Native => "native",
+        emr_host::sim::Backend::Avr { .. } => "avr",
+    }
+}
+
+/// A network for `model` on the MCU's 10-bit ADC, trained briefly (the fault tests need a
+/// valid image, not an accurate one).
+///
+/// # Panics
+/// When training fails.
+#[must_use]
+pub fn quick_network(model: emr_host::sensor::SensorModel) -> emr_host::trainer::TrainedNetwork {
+    quick_network_for(model, emr_host::adc::AdcKind::Avr10Bit5V)
+}
+
+/// As [`quick_network`], for the converter `adc`.
+///
+/// # Panics
+/// When training fails.
+#[must_use]
+pub fn quick_network_for(
+    model: emr_host::sensor::SensorModel,
+    adc: emr_host::adc::AdcKind,
+) -> emr_host::trainer::TrainedNetwork {
+    let set = emr_host::training::TrainingSet::new(&model, adc);
+    let options = emr_host::trainer::TrainOptions {
+        max_epochs: 60,
+        ..emr_host::trainer::TrainOptions::default()
+    };
+    emr_host::trainer::train(emr_eeprom::image::NetKind::Scalar, &set, model.spec().id, &options)
+        .expect("training")
+        .network
+}
+
+/// Whether `frame` is the ready event.
+#[must_use]
+pub fn is_ready_event(frame: &[u8]) -> bool {
+    frame.first() == Some(&emr_proto::frame::EVENT_SEQ) && frame.get(1) == Some(&0xA1)
+}
+
+/// The status a status response or a ready event carries.
+///
+/// # Panics
+/// When `frame` is neither.
+#[must_use]
+pub fn status_in(frame: &[u8]) -> emr_proto::Status {
+    match ResponseFrame::parse(frame).expect("a response frame").outcome {
+        Ok(emr_proto::Response::Status(status)) => status,
+        other => panic!("not a status: {other:?}"),
+    }
+}
+
+impl BoardSim {
+    /// Builds the board of `config` and takes its ready event (returned as the status).
+    ///
+    /// # Panics
+    /// When the module cannot start.
+    #[must_use]
+    pub fn new(config: emr_host::sim::SimConfig) -> (Self, emr_proto::Status) {
+        let mut sim = emr_host::sim::SimModule::new(config).expect("the simulated module starts");
+        let ready = sim.take_frame().expect("the ready event");
+        (Self { sim, seq: 0 }, status_in(&ready))
+    }
+
+    /// Simulated milliseconds since power-on.
+    #[must_use]
+    pub fn now_ms(&self) -> u64 {
+        self.sim.now_cycles() / emr_host::sim::clock::CYCLES_PER_MS
+    }
+
+    /// Lets `ms` of simulated time pass.
+    ///
+    /// # Panics
+    /// When the simulator stops.
+    pub fn run_ms(&mut self, ms: u64) {
+        let target = self.sim.now_cycles() + ms * emr_host::sim::clock::CYCLES_PER_MS;
+        self.sim.run_until(target).expect("the simulator runs");
+    }
+
+    /// Sends raw UART bytes.
+    pub fn send_bytes(&mut self, bytes: &[u8]) {
+        self.sim.send_bytes(bytes);
+    }
+
+    /// Sends a raw frame, COBS and delimiters added.
+    pub fn send_raw(&mut self, raw: &[u8]) {
+        let mut wire = Vec::new();
+        write_uart_frame(raw, |b| wire.push(b));
+        self.sim.send_bytes(&wire);
+    }
+
+    /// Sends `request` with the next sequence number; returns the number.
+    pub fn send(&mut self, request: Request<'_>) -> u8 {
+        self.seq = if self.seq == 255 { 1 } else { self.seq + 1 };
+        let mut raw = [0u8; MAX_FRAME_LEN];
+        let len = RequestFrame { seq: self.seq, request }.emit(&mut raw).expect("request fits");
+        self.send_raw(&raw[..len]);
+        self.seq
+    }
+
+    /// The next frame within `max_ms` of simulated time.
+    ///
+    /// # Panics
+    /// When the simulator stops.
+    pub fn next_frame(&mut self, max_ms: u64) -> Option<Vec<u8>> {
+        let deadline = self.sim.now_cycles() + max_ms * emr_host::sim::clock::CYCLES_PER_MS;
+        loop {
+            if let Some(frame) = self.sim.take_frame() {
+                return Some(frame);
+            }
+            let now = self.sim.now_cycles();
+            if now >= deadline {
+                return None;
+            }
+            let step = deadline.min(now + emr_host::sim::clock::CYCLES_PER_MS / 4);
+            self.sim.run_until(step).expect("the simulator runs");
+        }
+    }
+
+    /// The response numbered `seq` within `max_ms`, skipping other frames.
+    ///
+    /// # Panics
+    /// When none comes.
+    pub fn response_to(&mut self, seq: u8, max_ms: u64) -> Vec<u8> {
+        let deadline = self.now_ms() + max_ms;
+        loop {
+            let left = deadline.saturating_sub(self.now_ms());
+            let frame = self
+                .next_frame(left)
+                .unwrap_or_else(|| panic!("no response to request {seq} within {max_ms} ms"));
+            if ResponseFrame::parse(&frame).is_ok_and(|r| r.seq == seq) {
+                return frame;
+            }
+        }
+    }
+
+    /// Sends `request` and returns its outcome (waiting at most 5 s of simulated time).
+    ///
+    /// # Panics
+    /// When no parseable response comes.
+    pub fn outcome(
+        &mut self,
+        request: Request<'_>,
+    ) -> Result<OwnedResponse, emr_proto::ErrorReply> {
+        let seq = self.send(request);
+        let frame = self.response_to(seq, 5000);
+        match ResponseFrame::parse(&frame).expect("a well-formed response").outcome {
+            Ok(_) => Ok(OwnedResponse(frame)),
+            Err(reply) => Err(reply),
+        }
+    }
+
+    /// `s`.
+    ///
+    /// # Panics
+    /// When it fails.
+    pub fn status(&mut self) -> emr_proto::Status {
+        let frame = self.outcome(Request::Status).expect("a status");
+        status_in(&frame.0)
+    }
+
+    /// `f`: the fault report (which clears the latched faults).
+    ///
+    /// # Panics
+    /// When it fails.
+    pub fn faults(&mut self) -> emr_proto::FaultReport {
+        match self.outcome(Request::Faults).expect("a fault report").response() {
+            emr_proto::Response::Faults(report) => report,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// `b n`.
+    ///
+    /// # Errors
+    /// The module's refusal.
+    pub fn distance(
+        &mut self,
+        sensor: emr_proto::SensorId,
+    ) -> Result<emr_proto::Distance, emr_proto::ErrorReply> {
+        match self.outcome(Request::Distance(sensor))?.response() {
+            emr_proto::Response::Distance(distance) => Ok(distance),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Runs until the ready event (a restart) within `max_ms`; returns its status.
+    ///
+    /// # Panics
+    /// When none comes.
+    pub fn await_ready(&mut self, max_ms: u64) -> emr_proto::Status {
+        let deadline = self.now_ms() + max_ms;
+        loop {
+            let left = deadline.saturating_sub(self.now_ms());
+            let frame = self.next_frame(left).expect("a ready event");
+            if is_ready_event(&frame) {
+                return status_in(&frame);
+            }
+        }
+    }
+
+    /// Runs until the status no longer says `scanning` (at most `max_ms`); returns it.
+    ///
+    /// # Panics
+    /// When the scan does not end in time.
+    pub fn await_scan_end(&mut self, max_ms: u64) -> emr_proto::Status {
+        let deadline = self.now_ms() + max_ms;
+        loop {
+            let status = self.status();
+            if status.state != emr_proto::ModuleState::Scanning {
+                return status;
+            }
+            assert!(self.now_ms() < deadline, "the scan did not end within {max_ms} ms");
+            self.run_ms(50);
+        }
+    }
+}
+
+/// The EEPROM of most fault tests: a GP2Y0A02YK0F network on the head (input 1, the MCU's
+/// ADC) and a GP2Y0A21YK0F network on the rear sensor (input 9, a PCF8591), as in
+/// `SensorMount::defaults`; with the two networks.
+///
+/// # Panics
+/// When training or the image fails.
+#[must_use]
+pub fn fault_test_eeprom()
+-> (Vec<u8>, emr_host::trainer::TrainedNetwork, emr_host::trainer::TrainedNetwork) {
+    use emr_host::image::{BankAssignment, build_eeprom};
+    use emr_host::sensor::SensorModel;
+    let head = quick_network(SensorModel::Gp2y0a02yk0f);
+    let rear = quick_network_for(SensorModel::Gp2y0a21yk0f, emr_host::adc::AdcKind::Pcf8591_8Bit5V);
+    let eeprom = build_eeprom(
+        &[
+            BankAssignment { image: head.image().expect("image"), inputs: vec![1] },
+            BankAssignment { image: rear.image().expect("image"), inputs: vec![9] },
+        ],
+        None,
+    )
+    .expect("an EEPROM image");
+    (eeprom, head, rear)
+}
+
+/// A short scan for the fault tests: 11 angles 3.6° apart from −18°, one reading each.
+#[must_use]
+pub const fn short_scan() -> emr_proto::ScanConfig {
+    emr_proto::ScanConfig {
+        range_cdeg: 3600,
+        step_cdeg: 360,
+        start_cdeg: -1800,
+        cell_mm: 50,
+        samples: 1,
+        mode: emr_proto::ScanMode::StepAndMeasure,
+        grid: emr_proto::GridKind::Occupancy,
+    }
+}

@@ -97,6 +97,10 @@ pub struct AvrSim {
     /// The STEP lines' levels as replayed.
     step_levels: [bool; 2],
     decoder: u8,
+    /// Whether the TWI is held (the model's [`BoardModel::bus_held`], applied).
+    bus_held: bool,
+    /// simavr counts cycles from 0 again after an external reset: the cycles before it.
+    cycles_before_reset: u64,
 }
 
 impl AvrSim {
@@ -128,12 +132,14 @@ impl AvrSim {
             directions: [false; 2],
             step_levels: [false; 2],
             decoder: 0,
+            bus_held: false,
+            cycles_before_reset: 0,
         })
     }
 
     /// The clock, cycles.
     pub fn now(&self) -> u64 {
-        self.avr.cycles()
+        self.cycles_before_reset + self.avr.cycles()
     }
 
     /// Runs the firmware until `target`.
@@ -141,18 +147,33 @@ impl AvrSim {
     /// # Errors
     /// [`SimError::Crashed`] when simavr stops.
     pub fn run_until(&mut self, target: u64) -> Result<(), SimError> {
-        while self.avr.cycles() < target {
-            let now = self.avr.cycles();
+        while self.now() < target {
+            let now = self.now();
             self.update_analog();
+            self.update_bus();
             let change = self.model.borrow().next_output_change().unwrap_or(u64::MAX);
             let end = target.min(now + SLICE_CYCLES).min(change.max(now + 1));
             self.avr.run_for_cycles(end - now).map_err(|e| SimError::Crashed(e.to_string()))?;
             self.replay_edges();
             self.reconcile();
-            let cycles = self.avr.cycles();
+            let cycles = self.now();
             self.model.borrow_mut().advance_to(cycles);
         }
         Ok(())
+    }
+
+    /// A part of the model that holds the bus holds simavr's TWI.
+    fn update_bus(&mut self) {
+        let held = self.model.borrow().bus_held();
+        if held != self.bus_held && self.avr.hold_twi(held).is_ok() {
+            self.bus_held = held;
+        }
+    }
+
+    /// A power cut and its return: the MCU restarts from power-on.
+    pub fn power_cycle(&mut self) {
+        self.cycles_before_reset += self.avr.cycles();
+        self.avr.reset(true);
     }
 
     fn update_analog(&mut self) {
@@ -171,7 +192,10 @@ impl AvrSim {
         let mut edges: Vec<(u64, usize, bool)> = Vec::new();
         for (index, watch) in self.watches.iter().enumerate() {
             edges.extend(
-                self.avr.take_edges(watch.id).into_iter().map(|e| (e.cycle, index, e.high)),
+                self.avr
+                    .take_edges(watch.id)
+                    .into_iter()
+                    .map(|e| (self.cycles_before_reset + e.cycle, index, e.high)),
             );
         }
         // Stable: one pin's edges within a cycle keep their order.
@@ -232,7 +256,7 @@ impl AvrSim {
     /// without an edge, at a reset), and the STEP lines, whose register simavr keeps as the
     /// compare output drives it (a rising edge the watch did not report).
     fn reconcile(&mut self) {
-        let cycle = self.avr.cycles();
+        let cycle = self.now();
         let mut changed = false;
         for index in 0..self.watches.len() {
             let (port, bit, role) = {

@@ -409,6 +409,26 @@ impl SimModule {
         }
     }
 
+    /// Cuts the board's power and brings it back: the MCU restarts from power-on (its RAM
+    /// lost), the EEPROM keeps its contents and answers again. The ready event follows as
+    /// after [`SimModule::new`]; frames not yet received are dropped.
+    pub fn power_cycle(&mut self) {
+        self.model.borrow_mut().set_eeprom_present(true);
+        match &mut self.runner {
+            Runner::Native(native) => {
+                let _ = native.take_output();
+                native.power_cycle();
+            }
+            #[cfg(feature = "avr")]
+            Runner::Avr(avr) => {
+                let _ = avr.take_output();
+                avr.power_cycle();
+            }
+        }
+        self.frames.clear();
+        self.collector = FrameCollector::default();
+    }
+
     /// The room.
     #[must_use]
     pub fn room(&self) -> Room {

@@ -152,6 +152,26 @@ pub struct BoardModel {
     converters: Vec<Pcf8591>,
     energy: Energy,
     now: u64,
+    faults: Faults,
+}
+
+/// Faults put on the board from outside (`docs/reliability.md`), none at first.
+#[derive(Debug, Clone, Default)]
+struct Faults {
+    /// Inputs held at a voltage whatever their sensor does (a broken cable: 0 mV).
+    forced_mv: Vec<(u8, u32)>,
+    /// The EEPROM does not answer (absent, or its supply is gone).
+    eeprom_absent: bool,
+    /// Addresses whose part does not acknowledge.
+    nacking: Vec<u8>,
+    /// A part holds the bus (SCL or SDA low).
+    bus_held: bool,
+    /// The drivers' fault outputs (over-temperature, overload).
+    driver_fault: [bool; 2],
+    /// Bytes written to the EEPROM's address since start (pointer and data).
+    eeprom_bytes: u64,
+    /// The EEPROM loses its supply after this many bytes.
+    eeprom_cut_after: Option<u64>,
 }
 
 impl std::fmt::Debug for BoardModel {
@@ -197,6 +217,7 @@ impl BoardModel {
             converters: converters.into_iter().map(|k| Pcf8591::new(PCF8591_BASE + k)).collect(),
             energy: Energy::default(),
             now: 0,
+            faults: Faults::default(),
         }
     }
 
@@ -293,6 +314,9 @@ impl BoardModel {
     /// sensor is connected or it is unpowered.
     #[must_use]
     pub fn input_millivolts(&self, input: u8) -> u32 {
+        if let Some(&(_, millivolts)) = self.faults.forced_mv.iter().find(|f| f.0 == input) {
+            return millivolts;
+        }
         self.sensors
             .iter()
             .find(|s| s.mount.input == input)
@@ -345,11 +369,20 @@ impl BoardModel {
     /// Whether a part answers to `address` (7-bit).
     #[must_use]
     pub fn twi_responds_to(&self, address: u8) -> bool {
-        address == EEPROM_ADDRESS || self.converter_index(address).is_some()
+        if self.faults.nacking.contains(&address) {
+            return false;
+        }
+        if address == EEPROM_ADDRESS {
+            return !self.faults.eeprom_absent;
+        }
+        self.converter_index(address).is_some()
     }
 
     /// A START addressed to `address`; the ACK.
     pub fn twi_start(&mut self, address: u8, read: bool) -> bool {
+        if !self.twi_responds_to(address) {
+            return false;
+        }
         if address == EEPROM_ADDRESS {
             return self.eeprom.start(address, read);
         }
@@ -365,7 +398,17 @@ impl BoardModel {
     /// A byte written to `address`; the ACK.
     pub fn twi_write(&mut self, address: u8, byte: u8) -> bool {
         if address == EEPROM_ADDRESS {
-            return self.eeprom.write(address, byte);
+            if self.faults.eeprom_absent {
+                return false;
+            }
+            let acked = self.eeprom.write(address, byte);
+            self.faults.eeprom_bytes += 1;
+            if self.faults.eeprom_cut_after.is_some_and(|n| self.faults.eeprom_bytes >= n) {
+                // The supply is gone: the chip keeps what it has and answers no more.
+                self.faults.eeprom_absent = true;
+                self.faults.eeprom_cut_after = None;
+            }
+            return acked;
         }
         match self.converter_index(address) {
             Some(index) => self.converters[index].write(address, byte),
@@ -568,6 +611,81 @@ impl BoardModel {
     /// The EEPROM, to change (write protect, contents) between runs.
     pub fn eeprom_mut(&mut self) -> &mut Eeprom24c256 {
         &mut self.eeprom
+    }
+
+    // ---- faults (docs/reliability.md) -----------------------------------------------------
+
+    /// Holds input `input` at `millivolts` whatever its sensor does (0: a broken cable or a
+    /// dead sensor; 5000: an output shorted to the supply), or lets the sensor drive it again
+    /// (`None`).
+    pub fn force_input_mv(&mut self, input: u8, millivolts: Option<u32>) {
+        self.faults.forced_mv.retain(|&(i, _)| i != input);
+        if let Some(millivolts) = millivolts {
+            self.faults.forced_mv.push((input, millivolts));
+        }
+    }
+
+    /// Takes the EEPROM off the bus (`false`: it acknowledges nothing) or puts it back.
+    pub fn set_eeprom_present(&mut self, present: bool) {
+        self.faults.eeprom_absent = !present;
+        self.faults.eeprom_cut_after = None;
+    }
+
+    /// Whether the EEPROM answers.
+    #[must_use]
+    pub const fn eeprom_present(&self) -> bool {
+        !self.faults.eeprom_absent
+    }
+
+    /// Makes the part at `address` (7-bit) acknowledge nothing, or answer again.
+    pub fn set_nack(&mut self, address: u8, nack: bool) {
+        self.faults.nacking.retain(|&a| a != address);
+        if nack {
+            self.faults.nacking.push(address);
+        }
+    }
+
+    /// A part holds the bus (SCL or SDA low: no transfer completes), or lets it go.
+    pub fn set_bus_held(&mut self, held: bool) {
+        self.faults.bus_held = held;
+    }
+
+    /// Whether a part holds the bus.
+    #[must_use]
+    pub const fn bus_held(&self) -> bool {
+        self.faults.bus_held
+    }
+
+    /// Motor `motor`'s driver signals a fault (over-temperature, overload) or stops signalling
+    /// it. Only the ATmega16/32 wire the signal (docs/hardware.md); the native backend reads it.
+    pub fn set_driver_fault(&mut self, motor: usize, fault: bool) {
+        if let Some(slot) = self.faults.driver_fault.get_mut(motor) {
+            *slot = fault;
+        }
+    }
+
+    /// Whether motor `motor`'s driver signals a fault.
+    #[must_use]
+    pub fn driver_fault(&self, motor: usize) -> bool {
+        self.faults.driver_fault.get(motor).copied().unwrap_or(false)
+    }
+
+    /// Bytes written to the EEPROM's address so far (pointer bytes and data).
+    #[must_use]
+    pub const fn eeprom_bytes_written(&self) -> u64 {
+        self.faults.eeprom_bytes
+    }
+
+    /// Cuts the EEPROM's supply once `bytes_written` ([`BoardModel::eeprom_bytes_written`])
+    /// is reached: it keeps the bytes written so far and answers nothing more, until
+    /// [`BoardModel::set_eeprom_present`]. The power cut of the whole board is this plus the
+    /// MCU's reset (`SimModule::power_cycle`).
+    pub fn cut_eeprom_at(&mut self, bytes_written: u64) {
+        self.faults.eeprom_cut_after = Some(bytes_written);
+        if self.faults.eeprom_bytes >= bytes_written {
+            self.faults.eeprom_absent = true;
+            self.faults.eeprom_cut_after = None;
+        }
     }
 
     /// PCF8591 k, if present.

@@ -39,6 +39,10 @@ use super::clock::{
 };
 use super::model::BoardModel;
 
+/// How long the firmware's TWI driver waits on a held bus before it gives up: 4,096 polls of
+/// TWINT after the START and as many of TWSTO after the STOP, about 2 ms each.
+pub const TWI_HELD_CYCLES: u64 = 4 * CYCLES_PER_MS;
+
 /// The firmware's receive ring (`firmware/src/uart.rs`).
 pub const RX_CAPACITY: usize = 48;
 
@@ -238,6 +242,12 @@ impl SimBoard {
     /// change of direction is a repeated START, the last byte before a STOP or a repeated START
     /// is not acknowledged.
     fn twi_run(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), BusError> {
+        if self.model.borrow().bus_held() {
+            // The firmware's START never completes: it gives up after its bounded waits for
+            // TWINT and for the STOP (`firmware/src/twi.rs`).
+            self.advance(self.now + TWI_HELD_CYCLES);
+            return Err(BusError(ErrorKind::Other));
+        }
         let count = operations.len();
         let mut previous_read: Option<bool> = None;
         for index in 0..count {
@@ -412,8 +422,8 @@ impl Motors for SimBoard {
         None
     }
 
-    fn fault(&mut self, _motor: MotorId) -> bool {
-        false
+    fn fault(&mut self, motor: MotorId) -> bool {
+        self.model.borrow().driver_fault(motor.index())
     }
 }
 
@@ -494,6 +504,13 @@ impl NativeSim {
     /// The bytes the module has finished sending.
     pub fn take_output(&mut self) -> Vec<u8> {
         self.board.take_output()
+    }
+
+    /// A power cut and its return: the MCU starts again from power-on, its RAM lost.
+    pub fn power_cycle(&mut self) {
+        self.board.reset();
+        self.module = Module::new(self.identity);
+        self.module.start(&mut self.board, ResetCause::POWER_ON);
     }
 
     /// Whether a motor's step timer runs.
