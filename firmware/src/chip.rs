@@ -344,25 +344,28 @@ pub fn interrupts_restore(saved: avr_device::interrupt::IrqFlag) {
 // | fault 1 / 2 (input, active low) | — | PB6 / PB7 |
 // | HOME 1 / 2 (input, high at home) | — | PC6 / PC7 |
 //
-// Timer1 runs free at clk/64 (250 kHz, 4 µs per tick). Each STEP line is the timer's compare
-// output, set by the hardware at the exact compare tick; the compare interrupt then plans the
-// next step, moves the compare register on by its interval and ends the pulse by forcing a
-// "clear" compare. Step edges therefore fall exactly on the planned ticks, whatever the
-// interrupt latency.
+// Timer1 runs free at clk/64 (250 kHz, 4 µs per tick). During a move each STEP line is the
+// timer's compare output, set by the hardware at the exact compare tick; the compare interrupt
+// then plans the next step, moves the compare register on by its interval and ends the pulse by
+// forcing a "clear" compare. Step edges therefore fall exactly on the planned ticks, whatever
+// the interrupt latency. After the last step the channel is disconnected from the pin.
 
 /// Timer1 prescaler: 16 MHz / 64 = 250 kHz.
 pub const STEP_TIMER_HZ: u32 = CPU_HZ / 64;
 const _: () = assert!(STEP_TIMER_HZ == emr_module::motion::TIMER_HZ);
 
-// TCCR1A compare-output modes: 11 = set on match, 10 = clear on match.
-const COM1A_SET: u8 = 0b11 << 6;
-const COM1B_SET: u8 = 0b11 << 4;
-const COM1A_MASK: u8 = 0b11 << 6;
-const COM1B_MASK: u8 = 0b11 << 4;
-const COM1A_CLEAR: u8 = 0b10 << 6;
-const COM1B_CLEAR: u8 = 0b10 << 4;
+// TCCR1A compare-output modes (COM1x1:0) per channel: 00 disconnected (the pin shows its PORT
+// bit), 10 clear on match, 11 set on match. A channel is connected in "set" mode only while a
+// step is scheduled; an idle channel is disconnected, so the compare match that comes every
+// 65,536 ticks (262 ms) as the counter runs on makes no edge.
+const fn com_shift(index: usize) -> u8 {
+    if index == 0 { 6 } else { 4 }
+}
+const COM_SET: u8 = 0b11;
+const COM_CLEAR: u8 = 0b10;
 
-/// Sets up Timer1 and the driver lines: STEP low, drivers disabled, RESET released.
+/// Sets up Timer1 and the driver lines: STEP low and disconnected from the timer, drivers
+/// disabled, RESET released.
 pub fn stepper_init() {
     #[cfg(feature = "atmega328p")]
     unsafe {
@@ -371,7 +374,7 @@ pub fn stepper_init() {
         reg!(PORTB).ddrb.modify(|r, w| w.bits(r.bits() | 0b0011_1111));
         reg!(PORTD).portd.modify(|r, w| w.bits(r.bits() & !0b0000_1100));
         reg!(PORTD).ddrd.modify(|r, w| w.bits(r.bits() | 0b0000_1100));
-        reg!(TC1).tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        reg!(TC1).tccr1a.write(|w| w.bits(0));
         reg!(TC1).tccr1b.write(|w| w.bits(0b011)); // clk/64, normal mode
     }
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
@@ -384,7 +387,7 @@ pub fn stepper_init() {
         reg!(PORTB).ddrb.modify(|r, w| w.bits((r.bits() & !0b1100_0000) | 0b0011_1111));
         reg!(PORTC).portc.modify(|r, w| w.bits(r.bits() | 0b1100_0000));
         reg!(PORTC).ddrc.modify(|r, w| w.bits(r.bits() & !0b1100_0000));
-        reg!(TC1).tccr1a.write(|w| w.bits(COM1A_SET | COM1B_SET));
+        reg!(TC1).tccr1a.write(|w| w.bits(0));
         reg!(TC1).tccr1b.write(|w| w.bits(0b011));
     }
 }
@@ -400,7 +403,9 @@ pub fn stepper_direction(index: usize, clockwise: bool) {
 }
 
 /// Schedules motor `index`'s next STEP edge `interval` ticks after its last one (`from_now`:
-/// after the timer's present count instead), and enables its compare interrupt.
+/// after the timer's present count instead, connecting the channel's compare output in "set"
+/// mode: the line is low, as every pulse and every idle channel ends), and enables its compare
+/// interrupt.
 pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
     let tc = reg!(TC1);
     unsafe {
@@ -410,6 +415,10 @@ pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
         } else {
             let base = if from_now { tc.tcnt1.read().bits() } else { tc.ocr1b.read().bits() };
             tc.ocr1b.write(|w| w.bits(base.wrapping_add(interval)));
+        }
+        if from_now {
+            let shift = com_shift(index);
+            tc.tccr1a.modify(|r, w| w.bits((r.bits() & !(0b11 << shift)) | COM_SET << shift));
         }
         #[cfg(feature = "atmega328p")]
         {
@@ -444,32 +453,42 @@ pub fn stepper_halt(index: usize) {
     }
 }
 
-/// Forces motor `index`'s STEP line to `high` at once (a forced compare in set or clear
-/// mode), leaving the line in "set on match" mode for the next scheduled step.
-pub fn stepper_force(index: usize, high: bool) {
+/// Ends the STEP pulse the compare match raised: a forced compare in "clear" mode, then the
+/// channel back in "set" mode when another step is scheduled (`armed`), else disconnected.
+pub fn stepper_end_pulse(index: usize, armed: bool) {
     let tc = reg!(TC1);
-    let (mask, set, clear) = if index == 0 {
-        (COM1A_MASK, COM1A_SET, COM1A_CLEAR)
-    } else {
-        (COM1B_MASK, COM1B_SET, COM1B_CLEAR)
-    };
-    let mode = if high { set } else { clear };
+    let shift = com_shift(index);
     unsafe {
-        let a = tc.tccr1a.read().bits() & !mask;
+        let a = tc.tccr1a.read().bits() & !(0b11 << shift);
+        let after = if armed { a | COM_SET << shift } else { a };
         #[cfg(feature = "atmega328p")]
         {
-            tc.tccr1a.write(|w| w.bits(a | mode));
+            tc.tccr1a.write(|w| w.bits(a | COM_CLEAR << shift));
             tc.tccr1c.write(|w| w.bits(if index == 0 { 1 << 7 } else { 1 << 6 }));
-            tc.tccr1a.write(|w| w.bits(a | set));
+            tc.tccr1a.write(|w| w.bits(after));
         }
         #[cfg(any(feature = "atmega16", feature = "atmega32"))]
         {
             // FOC1A/FOC1B are bits 3 and 2 of TCCR1A on these MCUs.
             let foc = if index == 0 { 1 << 3 } else { 1 << 2 };
-            tc.tccr1a.write(|w| w.bits(a | mode | foc));
-            tc.tccr1a.write(|w| w.bits(a | set));
+            tc.tccr1a.write(|w| w.bits(a | COM_CLEAR << shift | foc));
+            tc.tccr1a.write(|w| w.bits(after));
         }
     }
+}
+
+/// Sets motor `index`'s STEP line to `high` through its PORT bit: only while the channel is
+/// disconnected from the timer (no move scheduled), for a single step.
+pub fn stepper_step_line(index: usize, high: bool) {
+    #[cfg(feature = "atmega328p")]
+    let port = &reg!(PORTB).portb;
+    #[cfg(feature = "atmega328p")]
+    let bit: u8 = if index == 0 { 1 << 1 } else { 1 << 2 };
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    let port = &reg!(PORTD).portd;
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    let bit: u8 = if index == 0 { 1 << 5 } else { 1 << 4 };
+    unsafe { port.modify(|r, w| w.bits(if high { r.bits() | bit } else { r.bits() & !bit })) };
 }
 
 /// The driver's static inputs.

@@ -55,14 +55,15 @@ pub fn on_compare(index: usize) {
     // SAFETY: an interrupt handler runs with the interrupts off, and the main loop holds no
     // reference while the interrupts are on.
     let axis = unsafe { axis(index) };
-    match axis.next_step() {
+    let next = axis.next_step();
+    match next {
         Some(step) => {
             chip::stepper_direction(index, step.direction == Direction::Forward);
             chip::stepper_schedule(index, step.interval_ticks, false);
         }
         None => chip::stepper_halt(index),
     }
-    chip::stepper_force(index, false);
+    chip::stepper_end_pulse(index, next.is_some());
 }
 
 /// Runs `f` on motor `index`'s axis with the interrupts held off.
@@ -110,12 +111,13 @@ pub fn start(lock: &mut AxisLock, index: usize) {
     });
 }
 
-/// One step now, outside the timer's schedule.
+/// One step now, outside the timer's schedule (the motor stands: its STEP line is disconnected
+/// from the timer and follows its PORT bit).
 pub fn single(index: usize, step: StepOut) {
     chip::stepper_direction(index, step.direction == Direction::Forward);
     // DIR set-up time before the edge: a microsecond is ample for the L297 and the A4988.
     avr_device::asm::delay_cycles(16);
-    chip::stepper_force(index, true);
+    chip::stepper_step_line(index, true);
     avr_device::asm::delay_cycles(32);
-    chip::stepper_force(index, false);
+    chip::stepper_step_line(index, false);
 }

@@ -1,6 +1,6 @@
 //! The real firmware steps exactly as the host planner plans: the STEP line's edges in the
-//! simulator, in cycles, equal the planner's intervals tick for tick (4 µs = 64 cycles per
-//! tick), for random moves of every ramp profile.
+//! simulator equal the planner's intervals tick for tick (4 µs = 64 cycles per tick), for
+//! random moves of every ramp profile.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
@@ -16,6 +16,9 @@ use rand_chacha::ChaCha8Rng;
 
 /// Cycles per step-timer tick: 16 MHz / 250 kHz.
 const CYCLES_PER_TICK: u64 = 64;
+/// The longest instruction of the ATmega328P takes 5 cycles (`reti`, `ret`, `call` with its
+/// interrupt response): simavr runs the timer's compare between instructions.
+const EDGE_LAG_CYCLES: u64 = 4;
 
 fn motor(sim: &mut Sim, command: MotorCommand) -> emr_proto::MotorStatus {
     let frame = sim.request(Request::Motor(MotorId::One, command));
@@ -73,17 +76,19 @@ fn check_profile(profile: RampProfile, moves: usize, seed: u64) {
         let status = motor(&mut sim, MotorCommand::Query);
         assert_eq!(status.position_steps, target, "move {index}");
         assert!(!status.flags.contains(MotorFlags::MOVING));
-        // The first edge depends on when the command arrived; every later one is planned.
+        // The first edge depends on when the command arrived; every later one is planned. The
+        // timer raises STEP on the tick, and simavr notes the pin's change when the instruction
+        // running at that cycle ends: a stamp is up to `EDGE_LAG_CYCLES` late.
         for (k, pair) in rising.windows(2).enumerate() {
             let cycles = pair[1] - pair[0];
-            assert_eq!(
-                cycles % CYCLES_PER_TICK,
-                0,
+            let ticks = (cycles + CYCLES_PER_TICK / 2) / CYCLES_PER_TICK;
+            assert!(
+                cycles.abs_diff(ticks * CYCLES_PER_TICK) <= EDGE_LAG_CYCLES,
                 "move {index} step {}: {cycles} cycles is not whole ticks",
                 k + 1
             );
             assert_eq!(
-                cycles / CYCLES_PER_TICK,
+                ticks,
                 u64::from(expected[k + 1]),
                 "move {index} ({config:?}, {position} → {target}) step {}",
                 k + 1
