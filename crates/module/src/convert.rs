@@ -174,7 +174,10 @@ impl Converter {
     }
 }
 
-/// Streams the image through CRC-16 and compares with its stored CRC.
+/// Streams the image through CRC-16 and compares with its stored CRC. Not inlined: its chunk
+/// buffer and [`Converter::check`]'s prefix together would make a stack frame beyond the AVR's
+/// 63-byte reach from the frame pointer.
+#[inline(never)]
 fn check_crc<E: EepromRead>(eeprom: &mut E, address: u16, len: usize) -> Result<(), ImageFault> {
     let covered = len.checked_sub(CRC_BYTES).ok_or(ImageFault::Invalid)?;
     let mut crc = Crc16::new();
