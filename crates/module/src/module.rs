@@ -1285,6 +1285,9 @@ impl State {
         self.supply.select(board, None);
         self.scan.sequence = self.scan.sequence.wrapping_add(1);
         self.scan.available = self.store_map(board).is_ok();
+        if !self.scan.available {
+            self.counters.flags = self.counters.flags.with(emr_proto::FaultFlags::EEPROM, true);
+        }
         head_move(board, 0);
         Phase::Returning
     }
@@ -1352,8 +1355,10 @@ impl State {
         };
         let mut record = [0u8; emr_eeprom::map::HEADER_BYTES];
         header.emit(&mut record).map_err(|_| fault)?;
+        // Read back: a write-protected chip takes the bytes and keeps its old ones, and the
+        // scan would serve an older scan's samples and map as its own.
         Eeprom::new(board.bus())
-            .write_page(emr_eeprom::layout::MAP_HEADER, &record)
+            .write_verified(emr_eeprom::layout::MAP_HEADER, &record)
             .map_err(|_| fault)
     }
 

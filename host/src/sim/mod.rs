@@ -413,7 +413,7 @@ impl SimModule {
     /// lost), the EEPROM keeps its contents and answers again. The ready event follows as
     /// after [`SimModule::new`]; frames not yet received are dropped.
     pub fn power_cycle(&mut self) {
-        self.model.borrow_mut().set_eeprom_present(true);
+        self.model.borrow_mut().power_on_eeprom();
         match &mut self.runner {
             Runner::Native(native) => {
                 let _ = native.take_output();

@@ -631,6 +631,18 @@ impl BoardModel {
         self.faults.eeprom_cut_after = None;
     }
 
+    /// The EEPROM's supply comes back after a power cut: the chip answers again, its
+    /// contents kept, a write cycle it was in forgotten.
+    pub fn power_on_eeprom(&mut self) {
+        let old = &self.eeprom;
+        let mut chip = Eeprom24c256::with_contents(old.address, old.memory.clone());
+        chip.write_protected = old.write_protected;
+        chip.busy_polls = old.busy_polls;
+        chip.page_writes = old.page_writes;
+        self.eeprom = chip;
+        self.set_eeprom_present(true);
+    }
+
     /// Whether the EEPROM answers.
     #[must_use]
     pub const fn eeprom_present(&self) -> bool {
