@@ -69,7 +69,7 @@ fn classify(stream: &[u8]) -> Expected {
 /// One of each bad frame, as UART bytes, with the error code its answer must carry (`None`:
 /// too short to answer).
 fn bad_frames(rng: &mut ChaCha8Rng, seq: u8) -> Vec<(Vec<u8>, Option<ErrorCode>)> {
-    let mut framed = |raw: &[u8]| {
+    let framed = |raw: &[u8]| {
         let mut wire = Vec::new();
         emr_proto::frame::write_uart_frame(raw, |b| wire.push(b));
         wire
