@@ -544,14 +544,6 @@ impl BoardSim {
             if status.state != emr_proto::ModuleState::Scanning {
                 return status;
             }
-            if std::env::var_os("EMR_DEBUG_SCAN").is_some() {
-                eprintln!(
-                    "{} ms: {status:?} {:?} {:?}",
-                    self.now_ms(),
-                    self.sim.head_angle_deg(),
-                    self.sim.stepper(0)
-                );
-            }
             assert!(self.now_ms() < deadline, "the scan did not end within {max_ms} ms");
             self.run_ms(50);
         }
