@@ -159,7 +159,10 @@ fn bad_sensor_numbers_should_be_bad_arguments() {
 #[test]
 fn valid_requests_not_built_yet_should_say_so() {
     let (mut sim, _) = Sim::boot(Mcu::Atmega328p);
-    let frame = sim.request(Request::Scan);
+    // Drive mode (protocol §3.10) and storing the options (§3.11) are not built.
+    let frame = sim.request(Request::Power(emr_proto::PowerCommand::Drive));
+    assert_eq!(outcome(&frame).2, Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));
+    let frame = sim.request(Request::Option(emr_proto::OptionCommand::Save));
     assert_eq!(outcome(&frame).2, Err(ErrorReply::new(ErrorCode::NotImplemented, 0)));
     // Input 32 is on a PCF8591 that is not on the bus: a converter fault, typed.
     let frame = sim.request(Request::Adc(SensorId::new(32).unwrap()));
