@@ -70,17 +70,25 @@ for target in "${targets[@]}"; do
     speed=$(stat average_exec_per_sec "$log")
     added=$(stat new_units_added "$log")
     coverage=$(grep -o 'cov: [0-9]* ft: [0-9]*' "$log" | tail -n 1 || true)
-    corpus=$(find "$work" "corpus/$target" -type f | wc -l)
-    summary="${execs:-?} execs in $seconds s (${speed:-?}/s), corpus $corpus inputs (+${added:-0} new), ${coverage:-no coverage line}"
+    # libFuzzer's corpus (inputs that add coverage), not the files in the two directories.
+    corpus=$(grep -o 'corp: [0-9]*/[0-9]*[A-Za-z]*' "$log" | tail -n 1 \
+        | sed 's|corp: \([0-9]*\)/\(.*\)|\1 inputs / \2|' || true)
     if [ "$rc" -eq 0 ]; then
-        echo "$target: ok, $summary"
+        echo "$target: ok, ${execs:-?} execs in $seconds s (${speed:-?}/s)," \
+            "corpus ${corpus:-?} (+${added:-0} new), ${coverage:-no coverage line}"
     else
         failed=1
         artifact=$(sed -n 's/.*Test unit written to \(.*\)$/\1/p' "$log" | tail -n 1)
-        echo "$target: FAILED (exit $rc), $summary; input: ${artifact:-none}; log: fuzz/$log"
-        # The panic message or the sanitizer's report, for the CI log.
-        grep -m 5 -E "panicked at|^==[0-9]+==ERROR|ERROR: libFuzzer|^thread '" "$log" | sed 's/^/    /' || true
-        [ -n "$artifact" ] && echo "    reproduce: cargo +$toolchain fuzz run -s $sanitizer $target fuzz/$artifact"
+        input=${artifact:+fuzz/$artifact}
+        echo "$target: FAILED (exit $rc) after ${execs:-?} execs;" \
+            "input: ${input:-none}; log: fuzz/$log"
+        # The panic and its message (the line after), or libFuzzer's report, for the CI log.
+        awk '/panicked at/ { print; if (getline > 0) print; n += 2 }
+             /^==[0-9]+== ?ERROR|^ERROR: libFuzzer|^SUMMARY: libFuzzer/ { print; n++ }
+             n >= 6 { exit }' "$log" | cut -c 1-300 | sed 's/^/    /' || true
+        if [ -n "$artifact" ]; then
+            echo "    reproduce: cargo +$toolchain fuzz run -s $sanitizer $target fuzz/$artifact"
+        fi
     fi
 done
 exit "$failed"

@@ -33,7 +33,10 @@ fuzz_target!(|data: &[u8]| {
                 assert!(row.distance_cm.is_finite() && row.distance_cm >= 0.0, "{row:?}");
                 assert!(row.volts.is_finite() && (0.0..=top).contains(&row.volts), "{row:?}");
                 if unit == ReadingUnit::Codes {
-                    assert!(row.volts <= adc.reference_volts(), "code above the reference: {row:?}");
+                    assert!(
+                        row.volts <= adc.reference_volts(),
+                        "code above the reference: {row:?}"
+                    );
                 }
             }
         }

@@ -62,7 +62,9 @@ fuzz_target!(|data: &[u8]| {
         let [rx, ry, ryaw] = to_xy_yaw(&first.reference);
         let turn = (yaw - ryaw).rem_euclid(std::f64::consts::TAU);
         assert!(
-            (x - rx).abs() < 1e-6 && (y - ry).abs() < 1e-6 && turn.min(std::f64::consts::TAU - turn) < 1e-6,
+            (x - rx).abs() < 1e-6
+                && (y - ry).abs() < 1e-6
+                && turn.min(std::f64::consts::TAU - turn) < 1e-6,
             "first scan's odometry {:?} is not its reference {:?}",
             first.odometry,
             first.reference

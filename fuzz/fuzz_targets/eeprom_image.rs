@@ -137,7 +137,10 @@ fn check_network_image(bytes: &[u8]) {
             assert_eq!(compiled.layout, layout);
             assert_eq!((compiled.code_min, compiled.code_max), network.window().into_inner());
             assert_eq!(compiled.output, layers[1]);
-            assert_eq!((compiled.sensor_model, compiled.adc_kind), (header.sensor_model, header.adc_kind));
+            assert_eq!(
+                (compiled.sensor_model, compiled.adc_kind),
+                (header.sensor_model, header.adc_kind)
+            );
         }
         Err(error) => assert!(!compiled_shape, "CompiledImage refuses a compiled image: {error:?}"),
     }
@@ -163,7 +166,8 @@ fn check_network_image(bytes: &[u8]) {
 
     // The pieces the image carries.
     let carried = image.compiled::<MAX_PIECES>();
-    let piece_bytes = &bytes[layout.pieces_start..layout.pieces_start + usize::from(layout.pieces) * PIECE_BYTES];
+    let piece_bytes =
+        &bytes[layout.pieces_start..layout.pieces_start + usize::from(layout.pieces) * PIECE_BYTES];
     assert_eq!(decode_pieces::<MAX_PIECES>(&network, piece_bytes), carried);
     let carried_small = image.compiled::<MODULE_PIECES>();
     if usize::from(layout.pieces) <= MODULE_PIECES {

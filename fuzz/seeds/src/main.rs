@@ -188,10 +188,9 @@ fn eeprom_seeds(dir: &Path) {
 
 fn main() {
     let corpus = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../corpus");
-    for (target, make) in [
-        ("proto_decoder", proto_seeds as fn(&Path)),
-        ("eeprom_image", eeprom_seeds as fn(&Path)),
-    ] {
+    for (target, make) in
+        [("proto_decoder", proto_seeds as fn(&Path)), ("eeprom_image", eeprom_seeds as fn(&Path))]
+    {
         let dir = corpus.join(target);
         fs::create_dir_all(&dir).expect("the corpus directory");
         make(&dir);
