@@ -6,7 +6,7 @@
 //! | `chip.rs` | registers that differ between ATmega328P and ATmega16/32 |
 //! | `board.rs` | the module's board traits on those peripherals |
 //! | `uart.rs` | interrupt-driven receive ring buffer, blocking transmit |
-//! | `twi.rs` | I²C master with bounded waits |
+//! | `twi.rs` | I²C master with bounded waits, and the interrupt-driven I²C slave (protocol §5) |
 //! | `clock.rs` | 1 kHz tick |
 //! | `stepper.rs` | Timer1 step interrupts and the two axes |
 #![no_std]
@@ -54,6 +54,17 @@ fn main() -> ! {
     module.start(&mut board, reset_cause);
     loop {
         module.poll(&mut board);
+        // A request written over I²C (protocol §5): the same handling, the answer for the
+        // master's next read.
+        if let Some(request) = twi::pending_request() {
+            twi::answer(module.handle_frame(request, &mut board));
+            if module.restart_pending() {
+                // `z`: restart once the master has read the answer (at most 100 ms).
+                let asked_ms = clock::now_ms();
+                while !twi::response_delivered() && clock::now_ms().wrapping_sub(asked_ms) < 100 {}
+                emr_module::board::System::restart(&mut board);
+            }
+        }
         // Everything received is handled: sleep until the next interrupt — a byte, the
         // millisecond tick (which paces scans and timeouts), a step (energy management, seed
         // §6.5.1). A byte that arrives just before `sleep` waits at most one tick.
@@ -87,6 +98,13 @@ fn TIMER0_COMPA() {
 #[cfg(any(feature = "atmega16", feature = "atmega32"))]
 fn TIMER0_COMP() {
     clock::on_tick();
+}
+
+#[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]
+#[cfg_attr(feature = "atmega16", avr_device::interrupt(atmega16))]
+#[cfg_attr(feature = "atmega32", avr_device::interrupt(atmega32a))]
+fn TWI() {
+    twi::on_interrupt();
 }
 
 #[cfg_attr(feature = "atmega328p", avr_device::interrupt(atmega328p))]

@@ -179,12 +179,17 @@ impl<'a> RequestFrame<'a> {
     ///
     /// # Errors
     /// The [`Refusal`] to answer with: [`ErrorCode::Malformed`] (too short, or a response bit),
+    /// [`ErrorCode::FrameTooLong`] (longer than [`MAX_FRAME_LEN`]: an I²C write past the limit,
+    /// [protocol §5.1](../../../docs/protocol.md#51-master-write-the-request)),
     /// [`ErrorCode::BadCrc`], or the opcode's parse error.
     pub fn parse(raw: &'a [u8]) -> Result<Self, Refusal> {
         let frame = Frame::new_unchecked(raw);
         let refuse = |reply| Refusal { seq: frame.seq(), op: frame.opcode(), reply };
         if raw.len() < field::MIN_REQUEST || frame.is_response() {
             return Err(refuse(ErrorReply::new(ErrorCode::Malformed, 0)));
+        }
+        if raw.len() > MAX_FRAME_LEN {
+            return Err(refuse(ErrorReply::new(ErrorCode::FrameTooLong, 0)));
         }
         if !frame.crc_ok() {
             return Err(refuse(ErrorReply::new(ErrorCode::BadCrc, 0)));
@@ -377,6 +382,29 @@ mod tests {
         assert_eq!(
             RequestFrame::parse(&raw),
             Err(Refusal { seq: 9, op: b's', reply: ErrorReply::new(ErrorCode::BadCrc, 0) })
+        );
+    }
+
+    #[test]
+    fn frames_past_the_limit_should_be_too_long() {
+        // An EEPROM write of 64 data bytes, valid CRC, is one byte too long.
+        let mut raw = vec![7, b'w', 0, 0];
+        raw.resize(MAX_FRAME_LEN - 1, 0x11);
+        let crc = crc16(&raw).to_le_bytes();
+        raw.extend(crc);
+        assert_eq!(raw.len(), MAX_FRAME_LEN + 1);
+        assert_eq!(
+            RequestFrame::parse(&raw),
+            Err(Refusal { seq: 7, op: b'w', reply: ErrorReply::new(ErrorCode::FrameTooLong, 0) })
+        );
+        // At the limit the frame is parsed (its 63 data bytes are refused by the opcode: 32 at
+        // most).
+        raw.truncate(MAX_FRAME_LEN - 2);
+        let crc = crc16(&raw).to_le_bytes();
+        raw.extend(crc);
+        assert_eq!(
+            RequestFrame::parse(&raw).map_err(|r| r.reply.code),
+            Err(ErrorCode::BadArgument)
         );
     }
 

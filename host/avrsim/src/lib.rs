@@ -119,6 +119,8 @@ pub struct Edge {
 }
 
 #[cfg(feature = "simulator")]
+pub mod master;
+#[cfg(feature = "simulator")]
 mod simulator;
 #[cfg(feature = "simulator")]
 pub use simulator::*;

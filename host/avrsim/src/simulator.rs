@@ -11,16 +11,20 @@ use simavr_ffi as ffi;
 use crate::{CPU_HZ, Edge, Mcu, SimError, TwiDevice};
 
 /// State the simavr callbacks write; reached through a raw pointer only.
-struct Shared {
+pub(crate) struct Shared {
     avr: *mut ffi::avr_t,
     uart_out: VecDeque<u8>,
     uart_in: VecDeque<u8>,
     uart_xon: bool,
     uart_input_irq: *mut ffi::avr_irq_t,
-    twi_input_irq: *mut ffi::avr_irq_t,
+    pub(crate) twi_input_irq: *mut ffi::avr_irq_t,
     twi_devices: Vec<Box<dyn TwiDevice>>,
     /// The 7-bit address of the device the current transfer talks to, if it answered.
     twi_peer: Option<(usize, u8)>,
+    /// The firmware is master of the bus: between its START and its STOP.
+    pub(crate) twi_avr_master: bool,
+    /// The test's own master transfer with the firmware as slave (`crate::master`).
+    pub(crate) host: crate::master::HostBus,
 }
 
 struct Watch {
@@ -117,6 +121,8 @@ impl Avr {
             twi_input_irq: std::ptr::null_mut(),
             twi_devices: Vec::new(),
             twi_peer: None,
+            twi_avr_master: false,
+            host: crate::master::HostBus::default(),
         }));
         let mut this = Self { avr, shared, mcu, watch_boxes: Vec::new() };
         this.connect_uart();
@@ -167,10 +173,27 @@ impl Avr {
     fn connect_twi(&mut self) {
         let code = ioctl(b't', b'w', b'i', 0);
         let output = self.getirq(code, ffi::TWI_IRQ_OUTPUT);
-        // SAFETY: as `connect_uart`.
+        // SAFETY: as `connect_uart`; the TWCR hook gets the same state.
         unsafe {
             (*self.shared).twi_input_irq = self.getirq(code, ffi::TWI_IRQ_INPUT);
             ffi::avr_irq_register_notify(output, Some(on_twi_output), self.shared.cast());
+            if let Some(twcr) = twcr_address(self.avr.as_ptr()) {
+                crate::master::install(self.avr.as_ptr(), twcr, self.shared);
+            }
+        }
+    }
+
+    /// Writes TWCR as the firmware would (through the handlers simavr has for it).
+    pub(crate) fn write_twcr(&mut self, value: u8) {
+        let core = self.avr.as_ptr();
+        // SAFETY: the core is not running; the io table has an entry for every I/O address.
+        unsafe {
+            if let Some(twcr) = twcr_address(core) {
+                let slot = &(*core).io[usize::from(twcr - 32)].w;
+                if let Some(write) = slot.c {
+                    write(core, twcr, value, slot.param);
+                }
+            }
         }
     }
 
@@ -398,6 +421,8 @@ impl Avr {
             (*self.shared).uart_in.clear();
             (*self.shared).uart_xon = true;
             (*self.shared).twi_peer = None;
+            (*self.shared).twi_avr_master = false;
+            (*self.shared).host = crate::master::HostBus::default();
         }
     }
 
@@ -442,6 +467,26 @@ impl Avr {
     #[must_use]
     pub fn pc(&self) -> u32 {
         self.core().pc
+    }
+
+    /// The shared state of simavr's callbacks, for `crate::master` (no reference to it may be
+    /// held across a step).
+    pub(crate) fn shared_ptr(&self) -> *mut Shared {
+        self.shared
+    }
+
+    /// Whether the firmware is master of the I²C bus (between its START and STOP).
+    #[must_use]
+    pub fn twi_avr_is_master(&self) -> bool {
+        // SAFETY: as `uart_send`.
+        unsafe { (*self.shared).twi_avr_master }
+    }
+
+    /// Raises a message into the TWI's input, as another part on the bus would.
+    pub(crate) fn raise_twi(&mut self, message: u32) {
+        // SAFETY: simavr is not running; the TWI does not call back into the output handler
+        // for an input message.
+        unsafe { ffi::avr_raise_irq((*self.shared).twi_input_irq, message) };
     }
 
     /// The simavr core, for the fault injection of `crate::faults`.
@@ -515,7 +560,18 @@ unsafe extern "C" fn on_twi_output(_irq: *mut ffi::avr_irq_t, value: u32, param:
     // SAFETY: `param` is the live `Shared`; the reply raised into the TWI does not call back.
     unsafe {
         let state = &mut *shared;
+        if msg & ffi::TWI_COND_START != 0 && state.host.active {
+            // The firmware puts a START on a bus the test's master holds (`crate::master`).
+            state.host.collide();
+            return;
+        }
+        if msg & ffi::TWI_COND_START == 0 && !state.twi_avr_master {
+            // Not the firmware's own transfer: its slave side answering the test's master.
+            state.host.output(msg, data);
+            return;
+        }
         let reply = if msg & ffi::TWI_COND_START != 0 {
+            state.twi_avr_master = true;
             let read = address_byte & 1 != 0;
             let found = state.twi_devices.iter().position(|d| d.responds_to(address));
             state.twi_peer = None;
@@ -527,6 +583,7 @@ unsafe extern "C" fn on_twi_output(_irq: *mut ffi::avr_irq_t, value: u32, param:
                 _ => None,
             }
         } else if msg & ffi::TWI_COND_STOP != 0 {
+            state.twi_avr_master = false;
             if let Some((index, address)) = state.twi_peer.take() {
                 state.twi_devices[index].stop(address);
             }
@@ -550,5 +607,25 @@ unsafe extern "C" fn on_twi_output(_irq: *mut ffi::avr_irq_t, value: u32, param:
         if let Some(reply) = reply {
             ffi::avr_raise_irq(state.twi_input_irq, reply);
         }
+    }
+}
+
+/// The data address of the TWI's control register, from simavr's TWI peripheral.
+///
+/// # Safety
+/// `core` is an initialised simavr core.
+unsafe fn twcr_address(core: *mut ffi::avr_t) -> Option<u16> {
+    // SAFETY: the io list holds the core's peripherals; the one of kind "twi" is an
+    // `avr_twi_t`, which starts with its `avr_io_t`.
+    unsafe {
+        let mut io = (*core).io_port;
+        while !io.is_null() {
+            let kind = (*io).kind;
+            if !kind.is_null() && std::ffi::CStr::from_ptr(kind).to_bytes() == b"twi" {
+                return Some((*io.cast::<ffi::avr_twi_t>()).r_twcr);
+            }
+            io = (*io).next;
+        }
+        None
     }
 }
