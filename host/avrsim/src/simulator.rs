@@ -104,6 +104,25 @@ impl Avr {
             if ffi::avr_init(avr.as_ptr()) != 0 {
                 return Err(SimError::UnknownMcu(mcu.name()));
             }
+            // simavr copies the image into its flash without checking the length: a program
+            // linked past the end of the flash (to measure it) would overwrite its heap.
+            let flash = u64::from((*avr.as_ptr()).flashend) + 1;
+            // The chunks below simavr's data segment offset go to the flash.
+            let mut image = 0u64;
+            let mut chunk = firmware.chunks;
+            while !chunk.is_null() {
+                if (*chunk).addr < 0x0080_0000 {
+                    image = image.max(u64::from((*chunk).addr) + u64::from((*chunk).size));
+                }
+                chunk = (*chunk).next;
+            }
+            if image > flash {
+                ffi::avr_terminate(avr.as_ptr());
+                libc_free(avr.as_ptr().cast());
+                return Err(load_error(format!(
+                    "its program ({image} B) does not fit the {flash} B of flash"
+                )));
+            }
             ffi::avr_load_firmware(avr.as_ptr(), &mut *firmware);
             let core = &mut *avr.as_ptr();
             core.frequency = CPU_HZ;
