@@ -92,11 +92,11 @@ impl Motors for AvrBoard {
         half_step: bool,
         reduced_current: bool,
     ) {
-        chip::stepper_driver(motor.index(), enabled, half_step, reduced_current);
+        stepper::driver(motor.index(), enabled, half_step, reduced_current);
     }
 
     fn reset_driver(&mut self, motor: MotorId) {
-        chip::stepper_reset(motor.index());
+        stepper::reset(motor.index());
     }
 
     fn home(&mut self, motor: MotorId) -> Option<bool> {

@@ -307,9 +307,11 @@ pub fn power_init() {
 pub fn power_select(address: u8) {
     let address = address & 0x0F;
     #[cfg(feature = "atmega328p")]
-    unsafe {
+    // PORTD also holds the DIR lines, which the step interrupt writes: read-modify-write it
+    // with the interrupts off.
+    avr_device::interrupt::free(|_| unsafe {
         reg!(PORTD).portd.modify(|r, w| w.bits((r.bits() & !0b1111_0000) | address << 4));
-    }
+    });
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         reg!(PORTC).portc.modify(|r, w| w.bits((r.bits() & !0b0011_1100) | address << 2));
@@ -392,8 +394,11 @@ pub fn stepper_init() {
     }
 }
 
-/// Sets motor `index`'s DIR line (high = clockwise).
+/// Sets motor `index`'s DIR line (high = clockwise); nothing in phase drive.
 pub fn stepper_direction(index: usize, clockwise: bool) {
+    if phase_winding(index).is_some() {
+        return;
+    }
     let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
     unsafe {
         reg!(PORTD)
@@ -416,7 +421,7 @@ pub fn stepper_schedule(index: usize, interval: u16, from_now: bool) {
             let base = if from_now { tc.tcnt1.read().bits() } else { tc.ocr1b.read().bits() };
             tc.ocr1b.write(|w| w.bits(base.wrapping_add(interval)));
         }
-        if from_now {
+        if from_now && phase_winding(index).is_none() {
             let shift = com_shift(index);
             tc.tccr1a.modify(|r, w| w.bits((r.bits() & !(0b11 << shift)) | COM_SET << shift));
         }
@@ -491,8 +496,11 @@ pub fn stepper_step_line(index: usize, high: bool) {
     unsafe { port.modify(|r, w| w.bits(if high { r.bits() | bit } else { r.bits() & !bit })) };
 }
 
-/// The driver's static inputs.
+/// The translator's static inputs (a motor in phase drive has none: its pins are phases).
 pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_current: bool) {
+    if phase_winding(index).is_some() {
+        return;
+    }
     let put = |bits: u8, mask: u8, on: bool| if on { bits | mask } else { bits & !mask };
     #[cfg(feature = "atmega328p")]
     unsafe {
@@ -505,7 +513,10 @@ pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_curr
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     unsafe {
         let enable = if index == 0 { 1 << 6 } else { 1 << 7 };
-        reg!(PORTD).portd.modify(|r, w| w.bits(put(r.bits(), enable, enabled)));
+        // PORTD also holds the DIR lines, which the step interrupt writes.
+        avr_device::interrupt::free(|_| {
+            reg!(PORTD).portd.modify(|r, w| w.bits(put(r.bits(), enable, enabled)))
+        });
         let (half, current) = if index == 0 { (1 << 0, 1 << 4) } else { (1 << 1, 1 << 5) };
         reg!(PORTB)
             .portb
@@ -513,10 +524,72 @@ pub fn stepper_driver(index: usize, enabled: bool, half_step: bool, reduced_curr
     }
 }
 
-/// Pulses the driver's RESET line (≥ 1 µs low) where it is wired.
+/// How a motor in phase drive is wound (which of the seed's sequences drive it).
+#[cfg_attr(not(feature = "phase-drive"), allow(dead_code))] // Reason: only that build has one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Winding {
+    /// Two windings, each driven both ways (an H bridge such as the L298 per winding):
+    /// Tables 14 and 15, by the step mode.
+    Bipolar,
+    /// Four coils to a common supply (a ULN2003 or four transistors): Table 16. The seed has
+    /// no half-step sequence for it: in half-step mode the motor moves every second step.
+    Unipolar,
+}
+
+/// The motors driven through four phase outputs instead of a translator: none, or with the
+/// `phase-drive` feature motor 1 bipolar and motor 2 unipolar (a compile-time choice until the
+/// module selects a motor's drive at run time).
+#[cfg(not(feature = "phase-drive"))]
+const PHASE_WINDINGS: [Option<Winding>; 2] = [None, None];
+/// See above.
+#[cfg(feature = "phase-drive")]
+const PHASE_WINDINGS: [Option<Winding>; 2] = [Some(Winding::Bipolar), Some(Winding::Unipolar)];
+
+/// Motor `index`'s winding if it is in phase drive.
+#[inline(always)]
+pub fn phase_winding(index: usize) -> Option<Winding> {
+    PHASE_WINDINGS[index & 1]
+}
+
+/// Puts `pattern` (bit 3 = 1a, 2 = 1b, 1 = 2a, 0 = 2b, `emr_ramp::phase_pattern`) on motor
+/// `index`'s phase outputs: its translator pins STEP (1a), DIR (1b), HALF (2a) and ENABLE (2b).
+/// Call with the interrupts off (the step interrupt writes the same ports).
+///
+/// | phase | ATmega328P motor 1 / 2 | ATmega16/32 motor 1 / 2 |
+/// |---|---|---|
+/// | 1a | PB1 / PB2 | PD5 / PD4 |
+/// | 1b | PD2 / PD3 | PD2 / PD3 |
+/// | 2a | PB0 / PB3 | PB0 / PB1 |
+/// | 2b | PB4 / PB5 | PD6 / PD7 |
+pub fn phase_output(index: usize, pattern: u8) {
+    let at = |bit: u8, to: u8| if pattern & (1 << bit) != 0 { 1u8 << to } else { 0 };
+    #[cfg(feature = "atmega328p")]
+    unsafe {
+        let (b, d, b_mask, d_mask) = if index == 0 {
+            (at(3, 1) | at(1, 0) | at(0, 4), at(2, 2), 0b0001_0011, 0b0000_0100)
+        } else {
+            (at(3, 2) | at(1, 3) | at(0, 5), at(2, 3), 0b0010_1100, 0b0000_1000)
+        };
+        reg!(PORTB).portb.modify(|r, w| w.bits((r.bits() & !b_mask) | b));
+        reg!(PORTD).portd.modify(|r, w| w.bits((r.bits() & !d_mask) | d));
+    }
+    #[cfg(any(feature = "atmega16", feature = "atmega32"))]
+    unsafe {
+        let (b, d, b_mask, d_mask) = if index == 0 {
+            (at(1, 0), at(3, 5) | at(2, 2) | at(0, 6), 0b0000_0001, 0b0110_0100)
+        } else {
+            (at(1, 1), at(3, 4) | at(2, 3) | at(0, 7), 0b0000_0010, 0b1000_1000)
+        };
+        reg!(PORTB).portb.modify(|r, w| w.bits((r.bits() & !b_mask) | b));
+        reg!(PORTD).portd.modify(|r, w| w.bits((r.bits() & !d_mask) | d));
+    }
+}
+
+/// Pulses the driver's RESET line (≥ 1 µs low) where it is wired (a motor in phase drive has no
+/// translator to reset).
 pub fn stepper_reset(index: usize) {
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
-    {
+    if phase_winding(index).is_none() {
         let bit = if index == 0 { 1 << 2 } else { 1 << 3 };
         unsafe {
             reg!(PORTB).portb.modify(|r, w| w.bits(r.bits() & !bit));
@@ -528,12 +601,12 @@ pub fn stepper_reset(index: usize) {
     let _ = index; // not wired: the firmware steps the translator home instead
 }
 
-/// The driver's HOME output where wired (high at the home state).
+/// The driver's HOME output where wired (high at the home state); none in phase drive.
 pub fn stepper_home(index: usize) -> Option<bool> {
     #[cfg(any(feature = "atmega16", feature = "atmega32"))]
     {
         let bit = if index == 0 { 1 << 6 } else { 1 << 7 };
-        Some(reg!(PORTC).pinc.read().bits() & bit != 0)
+        phase_winding(index).is_none().then(|| reg!(PORTC).pinc.read().bits() & bit != 0)
     }
     #[cfg(feature = "atmega328p")]
     {

@@ -11,7 +11,7 @@
 use core::cell::UnsafeCell;
 
 use emr_module::motion::{Axis, StepOut};
-use emr_ramp::Direction;
+use emr_ramp::{Direction, PhaseSequence, phase_pattern};
 
 use crate::chip;
 
@@ -23,6 +23,78 @@ struct Axes(UnsafeCell<[Axis; 2]>);
 unsafe impl Sync for Axes {}
 
 static AXES: Axes = Axes(UnsafeCell::new([Axis::NEW, Axis::NEW]));
+
+/// A motor in phase drive (`chip::phase_winding`): what its four outputs show.
+#[derive(Clone, Copy)]
+struct Phases {
+    /// The driver phase the outputs show (half-steps mod 8, as the axis counts).
+    phase: u8,
+    /// The phase of the step the timer makes next.
+    next: u8,
+    /// The module has the driver enabled (else every output is off).
+    enabled: bool,
+    /// Half-step mode (the bipolar motor's Table 15 instead of 14).
+    half: bool,
+}
+
+/// [`Phases`] of both motors, reached only with the interrupts off, like the axes.
+struct PhaseOutputs(UnsafeCell<[Phases; 2]>);
+
+// SAFETY: as `Axes`.
+unsafe impl Sync for PhaseOutputs {}
+
+static PHASES: PhaseOutputs =
+    PhaseOutputs(UnsafeCell::new([Phases { phase: 0, next: 0, enabled: false, half: false }; 2]));
+
+/// Changes what motor `index`'s phase outputs show — its phase (the step just made), the next
+/// step's phase, the driver's state (enabled, half step) — and puts the pattern of its phase
+/// on its pins; nothing for a motor with a translator. One routine for every caller (the step
+/// interrupt, a single step, the driver's inputs, a reset), with the interrupts held off.
+#[inline(never)]
+fn phases(index: usize, phase: Option<u8>, next: Option<u8>, driver: Option<(bool, bool)>) {
+    let Some(winding) = chip::phase_winding(index) else { return };
+    let sreg = chip::interrupts_off();
+    // SAFETY: the interrupts are off, and no other reference to the element is alive.
+    let state = unsafe { &mut *PHASES.0.get().cast::<Phases>().add(index & 1) };
+    if let Some(phase) = phase {
+        state.phase = phase;
+    }
+    if let Some(next) = next {
+        state.next = next;
+    }
+    if let Some((enabled, half)) = driver {
+        (state.enabled, state.half) = (enabled, half);
+    }
+    let sequence = match (winding, state.half) {
+        (chip::Winding::Bipolar, true) => PhaseSequence::BipolarHalf,
+        (chip::Winding::Bipolar, false) => PhaseSequence::BipolarFull,
+        (chip::Winding::Unipolar, _) => PhaseSequence::UnipolarFull,
+    };
+    let pattern = phase_pattern(sequence, sequence.step_of_phase(state.phase));
+    chip::phase_output(index, if state.enabled { pattern } else { 0 });
+    chip::interrupts_restore(sreg);
+}
+
+/// The phase of the step the timer makes next, of a phase-driven motor.
+fn next_phase(index: usize) -> Option<u8> {
+    chip::phase_winding(index)?;
+    // SAFETY: called by the step interrupt and by `start` (interrupts off), as `phases`.
+    Some(unsafe { (*PHASES.0.get().cast::<Phases>().add(index & 1)).next })
+}
+
+/// The driver's inputs: a translator's static lines, or a phase-driven motor's outputs (on,
+/// with the pattern of its phase, or all off).
+pub fn driver(index: usize, enabled: bool, half_step: bool, reduced_current: bool) {
+    chip::stepper_driver(index, enabled, half_step, reduced_current);
+    phases(index, None, None, Some((enabled, half_step)));
+}
+
+/// The translator's RESET pulse; a phase-driven motor is at the home phase (the module homes
+/// it by stepping before it disables it).
+pub fn reset(index: usize) {
+    chip::stepper_reset(index);
+    phases(index, Some(0), None, None);
+}
 
 /// The right to touch the axes from the main loop; one exists, owned by the board.
 pub struct AxisLock {
@@ -55,6 +127,8 @@ pub fn on_compare(index: usize) {
     // SAFETY: an interrupt handler runs with the interrupts off, and the main loop holds no
     // reference while the interrupts are on.
     let axis = unsafe { axis(index) };
+    // A phase-driven motor makes the step now: the pattern of the phase planned for it.
+    let made = next_phase(index);
     let next = axis.next_step();
     match next {
         Some(step) => {
@@ -63,7 +137,11 @@ pub fn on_compare(index: usize) {
         }
         None => chip::stepper_halt(index),
     }
-    chip::stepper_end_pulse(index, next.is_some());
+    if made.is_some() {
+        phases(index, made, next.map(|step| step.phase), None);
+    } else {
+        chip::stepper_end_pulse(index, next.is_some());
+    }
 }
 
 /// Runs `f` on motor `index`'s axis with the interrupts held off.
@@ -107,6 +185,7 @@ pub fn start(lock: &mut AxisLock, index: usize) {
             axis.running = true;
             chip::stepper_direction(index, step.direction == Direction::Forward);
             chip::stepper_schedule(index, step.interval_ticks, true);
+            phases(index, None, Some(step.phase), None);
         }
     });
 }
@@ -114,6 +193,10 @@ pub fn start(lock: &mut AxisLock, index: usize) {
 /// One step now, outside the timer's schedule (the motor stands: its STEP line is disconnected
 /// from the timer and follows its PORT bit).
 pub fn single(index: usize, step: StepOut) {
+    if chip::phase_winding(index).is_some() {
+        phases(index, Some(step.phase), None, None);
+        return;
+    }
     chip::stepper_direction(index, step.direction == Direction::Forward);
     // DIR set-up time before the edge: a microsecond is ample for the L297 and the A4988.
     avr_device::asm::delay_cycles(16);

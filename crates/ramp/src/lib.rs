@@ -26,6 +26,9 @@
 //! exactly the start-stop interval, monotone ramps) are listed in [`planner`] and checked by
 //! the property tests in `tests/`.
 //!
+//! A motor without a translator takes its four phase outputs from the seed's drive sequences
+//! ([`phase_pattern`], [`PhaseSequence`]: Tables 14–16), one row per step.
+//!
 //! # Firmware use
 //!
 //! In the timer's compare interrupt: output the step fetched last time (its direction first),
@@ -109,11 +112,13 @@
 mod error;
 mod fixed;
 mod params;
+mod phase;
 pub mod planner;
 mod table;
 
 pub use error::PlanError;
 pub use params::{MAX_RATE_STEPS_PER_S, Params, Profile};
+pub use phase::{PhaseSequence, phase_pattern};
 pub use planner::{Direction, Planner, SpeedLimit, Step, SupportPoint};
 
 const _: () = assert!(core::mem::size_of::<Planner>() <= 120);
