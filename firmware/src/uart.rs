@@ -49,27 +49,29 @@ fn with_ring<R>(f: impl FnOnce(&mut Ring) -> R) -> R {
     result
 }
 
-/// Called by the receive interrupt.
+/// Called by the receive interrupt (the interrupts are off in it, so the ring needs no
+/// critical section of its own).
 pub fn on_receive() {
     let Some((byte, lost_before)) = chip::uart_take_received() else { return };
-    with_ring(|ring| {
-        if lost_before {
-            ring.overruns = ring.overruns.saturating_add(1);
-        }
-        if usize::from(ring.len) >= RX_CAPACITY {
-            ring.overruns = ring.overruns.saturating_add(1);
-            return;
-        }
-        // head, len < 48: the sum is below 96, and one subtraction wraps it.
-        let mut tail = ring.head.wrapping_add(ring.len);
-        if usize::from(tail) >= RX_CAPACITY {
-            tail = tail.wrapping_sub(RX_CAPACITY as u8);
-        }
-        if let Some(slot) = ring.bytes.get_mut(usize::from(tail)) {
-            *slot = byte;
-        }
-        ring.len = ring.len.wrapping_add(1);
-    });
+    // SAFETY: an interrupt handler runs with the interrupts off, and the main loop touches the
+    // ring only inside a critical section.
+    let ring = unsafe { &mut *RX.0.get() };
+    let full = usize::from(ring.len) >= RX_CAPACITY;
+    // A byte lost before this one, and this one if the ring is full.
+    let lost = u16::from(lost_before) + u16::from(full);
+    ring.overruns = ring.overruns.saturating_add(lost);
+    if full {
+        return;
+    }
+    // head, len < 48: the sum is below 96, and one subtraction wraps it.
+    let mut tail = ring.head.wrapping_add(ring.len);
+    if usize::from(tail) >= RX_CAPACITY {
+        tail = tail.wrapping_sub(RX_CAPACITY as u8);
+    }
+    if let Some(slot) = ring.bytes.get_mut(usize::from(tail)) {
+        *slot = byte;
+    }
+    ring.len = ring.len.wrapping_add(1);
 }
 
 /// The UART as the module's serial link.

@@ -1,5 +1,5 @@
 //! The real firmware in simavr: start-up, status, and typed errors for every kind of bad input
-//! (protocol §1–§2), on each MCU the firmware is built for.
+//! (protocol §1–§2), on each MCU the firmware is built for (the ATmega328P and ATmega32).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
@@ -50,10 +50,8 @@ fn atmega328p_should_boot_and_answer_status() {
     boots_ready(Mcu::Atmega328p, WireMcu::Atmega328p);
 }
 
-#[test]
-fn atmega16_should_boot_and_answer_status() {
-    boots_ready(Mcu::Atmega16, WireMcu::Atmega16);
-}
+// No ATmega16 case: the module does not fit its 16 KiB of flash, and `cargo xtask firmware`
+// builds no ELF for it (docs/firmware.md).
 
 #[test]
 fn atmega32_should_boot_and_answer_status() {

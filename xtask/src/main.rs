@@ -2,7 +2,7 @@
 //!
 //! | step | what |
 //! |---|---|
-//! | `firmware [--mcu M \| --all]` | build the AVR firmware (release, LTO): ELF + Intel HEX in `firmware/target/`, size table against the budgets |
+//! | `firmware [--mcu M \| --all] [--phase-drive]` | build the AVR firmware (release, LTO): ELF + Intel HEX in `firmware/target/`, size table against the budgets; `--all` is every MCU the module fits (not the ATmega16) |
 //! | `avr-check` | `cargo check` every `no_std` core for `avr-none` |
 //! | `flash --port P [--mcu M]` | upload the HEX to a board with avrdude |
 //! | `bench-avr [--json]` | AVR cycles per ramp step and per conversion, measured in the simulator |
@@ -22,45 +22,75 @@ use anyhow::{Context, Result, bail};
 struct Target {
     mcu: &'static str,
     feature: &'static str,
-    /// Flash the firmware may use (bytes).
+    /// Flash the firmware may use (bytes, text + data): what we promise.
     flash_budget: u32,
-    /// Static SRAM (.data + .bss) the firmware may use (bytes); the rest is stack.
+    /// Static SRAM (.data + .bss) the firmware may use (bytes): the rest, at least 512 B, is the
+    /// stack (the deepest path measured by the stack test is below that).
     sram_budget: u32,
     flash_size: u32,
     sram_size: u32,
     /// avrdude's part name and programmer for `flash`.
     avrdude_part: &'static str,
+    /// Whether the whole module fits this MCU: `--all` and `test` build only those. An MCU that
+    /// does not is still built with `--mcu` (linked past its end, to measure) and refused.
+    fits: bool,
 }
 
+/// 31 KiB of the 32 KiB parts: the ATmega328P's top 512 B hold the Arduino bootloader
+/// (optiboot), and 512 B more stay free for fixes. 2 KiB of SRAM less a 512 B stack.
 const TARGETS: [Target; 3] = [
     Target {
         mcu: "atmega328p",
         feature: "atmega328p",
-        flash_budget: 16 * 1024,
-        sram_budget: 1024,
+        flash_budget: 31 * 1024,
+        sram_budget: 1536,
         flash_size: 32 * 1024,
         sram_size: 2048,
         avrdude_part: "m328p",
-    },
-    Target {
-        mcu: "atmega16",
-        feature: "atmega16",
-        flash_budget: 16 * 1024,
-        sram_budget: 640,
-        flash_size: 16 * 1024,
-        sram_size: 1024,
-        avrdude_part: "m16",
+        fits: true,
     },
     Target {
         mcu: "atmega32",
         feature: "atmega32",
-        flash_budget: 16 * 1024,
-        sram_budget: 1024,
+        flash_budget: 31 * 1024,
+        sram_budget: 1536,
         flash_size: 32 * 1024,
         sram_size: 2048,
         avrdude_part: "m32",
+        fits: true,
+    },
+    // 16 KiB of flash: the full module needs twice that (docs/firmware.md).
+    Target {
+        mcu: "atmega16",
+        feature: "atmega16",
+        flash_budget: 15 * 1024,
+        sram_budget: 512,
+        flash_size: 16 * 1024,
+        sram_size: 1024,
+        avrdude_part: "m16",
+        fits: false,
     },
 ];
+
+/// A build of the firmware: the MCU, and whether with the `phase-drive` feature.
+#[derive(Debug, Clone, Copy)]
+struct Build {
+    target: Target,
+    phase_drive: bool,
+}
+
+impl Build {
+    /// The name of its files: `emr-firmware-<mcu>[-phase-drive]`.
+    fn name(&self) -> String {
+        let suffix = if self.phase_drive { "-phase-drive" } else { "" };
+        format!("emr-firmware-{}{suffix}", self.target.mcu)
+    }
+}
+
+/// The MCUs whose module fits.
+fn fitting() -> Vec<Target> {
+    TARGETS.iter().copied().filter(|t| t.fits).collect()
+}
 
 fn target(mcu: &str) -> Result<Target> {
     TARGETS.iter().copied().find(|t| t.mcu == mcu).with_context(|| {
@@ -88,13 +118,14 @@ fn run(args: Vec<String>) -> Result<()> {
     match step {
         "firmware" => {
             let targets = match option(rest, "--mcu")? {
-                _ if rest.iter().any(|a| a == "--all") => TARGETS.to_vec(),
+                _ if rest.iter().any(|a| a == "--all") => fitting(),
                 Some(mcu) => vec![target(&mcu)?],
                 None => vec![TARGETS[0]],
             };
+            let phase_drive = rest.iter().any(|a| a == "--phase-drive");
             let toolchain = Toolchain::detect()?;
-            for t in &targets {
-                build_firmware(&toolchain, t)?;
+            for &target in &targets {
+                build_firmware(&toolchain, &Build { target, phase_drive })?;
             }
             Ok(())
         }
@@ -109,7 +140,7 @@ fn run(args: Vec<String>) -> Result<()> {
         "bench-avr" => bench_avr(&Toolchain::detect()?, rest.iter().any(|a| a == "--json")),
         "help" | "--help" | "-h" => {
             println!(
-                "usage: cargo xtask <firmware [--mcu M|--all] | avr-check | flash --port P [--mcu M] | test>"
+                "usage: cargo xtask <firmware [--mcu M|--all] [--phase-drive] | avr-check | flash --port P [--mcu M] | bench-avr [--json] | test>"
             );
             Ok(())
         }
@@ -224,12 +255,17 @@ fn status(command: &mut Command) -> Result<()> {
     Ok(())
 }
 
-/// Where the build of `t` leaves its files.
-fn firmware_paths(t: &Target) -> (PathBuf, PathBuf, PathBuf) {
+/// Where `build` leaves its files: the linker's ELF, and the ELF and HEX copied next to the
+/// target directories (the simulator tests load the ELF from there).
+fn firmware_paths(build: &Build) -> (PathBuf, PathBuf, PathBuf) {
     let target_dir = root().join("firmware").join("target");
-    let built = target_dir.join(t.mcu).join("avr-none").join("release").join("emr-firmware.elf");
-    let elf = target_dir.join(format!("emr-firmware-{}.elf", t.mcu));
-    let hex = target_dir.join(format!("emr-firmware-{}.hex", t.mcu));
+    let built = target_dir
+        .join(build.name().trim_start_matches("emr-firmware-"))
+        .join("avr-none")
+        .join("release")
+        .join("emr-firmware.elf");
+    let elf = target_dir.join(format!("{}.elf", build.name()));
+    let hex = target_dir.join(format!("{}.hex", build.name()));
     (built, elf, hex)
 }
 
@@ -244,16 +280,29 @@ fn avr_rustflags(mcu: &str) -> String {
     format!("-C target-cpu={mcu} {LINK_FLAGS}")
 }
 
-fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
+fn build_firmware(toolchain: &Toolchain, build: &Build) -> Result<()> {
+    let t = &build.target;
     let dir = root().join("firmware");
-    let (built, elf, hex) = firmware_paths(t);
-    println!("firmware: building for {}", t.mcu);
+    let (built, elf, hex) = firmware_paths(build);
+    let mut features = t.feature.to_string();
+    if build.phase_drive {
+        features.push_str(",phase-drive");
+    }
+    let mut rustflags = avr_rustflags(t.mcu);
+    if !t.fits {
+        // Link past the end of the flash anyway: the size table then says by how much.
+        rustflags.push_str(" -C link-arg=-Wl,--noinhibit-exec");
+    }
+    println!("firmware: building {}", build.name());
     status(
         toolchain
             .cargo(&dir)
-            .args(["build", "--release", "--no-default-features", "--features", t.feature])
-            .args(["--target-dir", &format!("target/{}", t.mcu)])
-            .env("RUSTFLAGS", avr_rustflags(t.mcu)),
+            .args(["build", "--release", "--no-default-features", "--features", &features])
+            .args([
+                "--target-dir",
+                &format!("target/{}", build.name().trim_start_matches("emr-firmware-")),
+            ])
+            .env("RUSTFLAGS", rustflags),
     )?;
     std::fs::copy(&built, &elf)
         .with_context(|| format!("copy {} to {}", built.display(), elf.display()))?;
@@ -262,11 +311,11 @@ fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
     let flash = sizes.text + sizes.data;
     let sram = sizes.data + sizes.bss;
     println!();
-    println!("| MCU | flash (text + data) | static SRAM (data + bss) | stack left |");
+    println!("| build | flash (text + data) | static SRAM (data + bss) | stack left |");
     println!("|---|---|---|---|");
     println!(
         "| {} | {} / {} B budget ({:.1} % of the {} KiB chip) | {} / {} B budget | {} B |",
-        t.mcu,
+        build.name(),
         flash,
         t.flash_budget,
         100.0 * f64::from(flash) / f64::from(t.flash_size),
@@ -276,12 +325,22 @@ fn build_firmware(toolchain: &Toolchain, t: &Target) -> Result<()> {
         t.sram_size.saturating_sub(sram),
     );
     println!();
+    if !t.fits {
+        std::fs::remove_file(&hex).ok();
+        bail!(
+            "{}: the module needs {} B of flash, the chip has {} B: this MCU is not supported \
+             (docs/firmware.md)",
+            t.mcu,
+            flash,
+            t.flash_size
+        );
+    }
     println!("firmware: {} and {}", rel(&elf), rel(&hex));
     if flash > t.flash_budget {
-        bail!("{}: flash {} B exceeds the budget of {} B", t.mcu, flash, t.flash_budget);
+        bail!("{}: flash {} B exceeds the budget of {} B", build.name(), flash, t.flash_budget);
     }
     if sram > t.sram_budget {
-        bail!("{}: static SRAM {} B exceeds the budget of {} B", t.mcu, sram, t.sram_budget);
+        bail!("{}: static SRAM {} B exceeds the budget of {} B", build.name(), sram, t.sram_budget);
     }
     Ok(())
 }
@@ -350,7 +409,7 @@ fn avr_check(toolchain: &Toolchain) -> Result<()> {
 }
 
 fn flash(t: &Target, port: &str) -> Result<()> {
-    let (_, _, hex) = firmware_paths(t);
+    let (_, _, hex) = firmware_paths(&Build { target: *t, phase_drive: false });
     if !hex.exists() {
         bail!("{} is missing: run `cargo xtask firmware --mcu {}` first", rel(&hex), t.mcu);
     }
@@ -413,9 +472,11 @@ fn test_all() -> Result<()> {
     step("avr-check");
     avr_check(&toolchain)?;
     step("firmware");
-    for t in &TARGETS {
-        build_firmware(&toolchain, t)?;
+    for target in fitting() {
+        build_firmware(&toolchain, &Build { target, phase_drive: false })?;
     }
+    // The phase-drive variant, for its simulator test.
+    build_firmware(&toolchain, &Build { target: TARGETS[0], phase_drive: true })?;
     step("tests (host and simulator)");
     status(cargo_host(&["test", "--workspace", "--all-features"]).env("RUSTFLAGS", "-D warnings"))?;
     println!("\nall steps passed");
