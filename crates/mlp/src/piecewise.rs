@@ -356,8 +356,12 @@ impl<const N: usize> PiecewiseLinear<N> {
             return Output::OutOfRange;
         }
         let x = i32::from(code).wrapping_shl(u32::from(self.input_shift));
-        let starts = self.starts.get(..usize::from(self.pieces)).unwrap_or(&[]);
-        let piece = starts.partition_point(|&start| start <= x).saturating_sub(1);
+        // The last piece that starts at or before x (the first starts at the window's start):
+        // a walk down from the top, at most MAX_PIECES compares.
+        let mut piece = usize::from(self.pieces).saturating_sub(1);
+        while piece > 0 && self.starts.get(piece).is_some_and(|&start| start > x) {
+            piece = piece.wrapping_sub(1);
+        }
         let slope = self.slopes.get(piece).copied().unwrap_or(0);
         let intercept = self.intercepts.get(piece).copied().unwrap_or(0);
         // Checked by `try_compile` over the whole window: neither wraps.
