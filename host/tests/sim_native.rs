@@ -261,3 +261,28 @@ fn the_head_should_turn_clockwise_from_the_robots_forward_axis() {
     let (_, heading) = sim.model().sensor_ray(1).unwrap();
     assert!(heading.abs() < 1e-9, "north-facing robot, head at 90° clockwise: east");
 }
+
+#[test]
+fn the_host_drawn_two_bit_map_should_keep_the_modules_occupied_cells() {
+    use emr_host::client::Cell;
+    let config = SimConfig { eeprom: Some(trained_eeprom()), ..SimConfig::default() };
+    let mut scanner = scanner(config);
+    let scan = scanner.scan(emr_proto::GridKind::Ternary, |_| {}).unwrap();
+    let one_bit = scanner.grid(emr_proto::GridKind::Occupancy).unwrap();
+    let two_bit = &scan.grid;
+    assert_eq!((two_bit.width, two_bit.height), (one_bit.width, one_bit.height));
+    let (mut occupied, mut free) = (0, 0);
+    for y in 0..one_bit.height {
+        for x in 0..one_bit.width {
+            let (a, b) = (one_bit.cell(x, y), two_bit.cell(x, y));
+            assert_eq!(a == Cell::Occupied, b == Cell::Occupied, "cell {x}, {y}");
+            occupied += usize::from(b == Cell::Occupied);
+            free += usize::from(b == Cell::Free);
+        }
+    }
+    assert!(occupied > 10 && free > 10 * occupied, "{occupied} occupied, {free} free");
+    // The module itself does not serve it.
+    let refused =
+        scanner.request(emr_proto::Request::Grid { kind: emr_proto::GridKind::Ternary, offset: 0 });
+    assert_eq!(refused.err().and_then(|e| e.code()), Some(ErrorCode::NotImplemented));
+}

@@ -61,7 +61,7 @@ fn stack_should_keep_a_margin_through_the_heaviest_requests() {
     for first in (0..11).step_by(12) {
         ok(&mut sim, Request::Ranges { first }).unwrap();
     }
-    for kind in [GridKind::Occupancy, GridKind::Ternary] {
+    for kind in [GridKind::Occupancy] {
         for offset in (0..450).step_by(48) {
             let _ = ok(&mut sim, Request::Grid { kind, offset });
         }

@@ -1400,33 +1400,25 @@ impl State {
         if !self.scan.available {
             return Err(ErrorReply::new(ErrorCode::NoData, 0));
         }
+        // The two-bit map is the host's to draw from the ranges (protocol §3.8): the beams'
+        // free cells would cost the module 1.2 KB of flash.
+        if kind != emr_proto::GridKind::Occupancy {
+            return Err(ErrorReply::new(ErrorCode::NotImplemented, 0));
+        }
         let config = self.scan.taken_with;
         let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
         let rasteriser =
             scan::rasteriser(&config, scan::max_range_mm(self.head_model()), board.sine())
                 .ok_or(fault)?;
-        let map_kind = match kind {
-            emr_proto::GridKind::Occupancy => emr_localmap::GridKind::Occupancy,
-            emr_proto::GridKind::Ternary => emr_localmap::GridKind::Ternary,
-        };
-        let total = rasteriser.byte_len(map_kind);
+        let total = rasteriser.byte_len(emr_localmap::GridKind::Occupancy);
         let (header, data) = payload.split_at_mut(11);
         let data = &mut data[..emr_proto::GridChunk::MAX_DATA];
         let len = usize::from(total.saturating_sub(offset)).min(data.len());
         let data = &mut data[..len];
-        match kind {
-            emr_proto::GridKind::Occupancy => {
-                if len > 0 {
-                    Eeprom::new(board.bus())
-                        .read(emr_eeprom::layout::MAP_GRID + offset, data)
-                        .map_err(|e| eeprom_fault(&e))?;
-                }
-            }
-            emr_proto::GridKind::Ternary => {
-                let mut eeprom = Eeprom::new(board.bus());
-                let samples = StoredSamples::new(&mut eeprom, self.scan.stored);
-                rasteriser.stream(map_kind, samples, offset, data);
-            }
+        if len > 0 {
+            Eeprom::new(board.bus())
+                .read(emr_eeprom::layout::MAP_GRID + offset, data)
+                .map_err(|e| eeprom_fault(&e))?;
         }
         // Protocol §4.8: kind, width, height, cell, total bytes, offset.
         header[0] = kind as u8;

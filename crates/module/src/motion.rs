@@ -450,7 +450,8 @@ impl Axis {
 }
 
 /// The head steps of `angle_cdeg`, rounded to the nearest step (halves up), for
-/// `steps_per_rev` steps per head revolution; `None` beyond `i32`.
+/// `steps_per_rev` steps per head revolution; `None` beyond ±2^24 (±167,772°, 466 turns) or
+/// for a step count that does not reduce against 36,000 to at most 63 (see `scale_round`).
 ///
 /// # Rounding
 /// Half up. Exact in 32-bit arithmetic: the ratio is reduced by its gcd first.
@@ -470,29 +471,19 @@ pub fn cdeg_from_steps(steps: i32, steps_per_rev: u32) -> Option<i32> {
 }
 
 /// `value · numerator / denominator` rounded half up, `floor((2·v·n + d) / (2·d))`; `None`
-/// when `2·v·n + d` (or either factor) does not fit `i32`, or `d` is 0.
+/// for `|v| > 2^24`, `n > 63` or `d` outside `1 … 2^24` (the head's conversions have `n` ≤ 45).
 ///
 /// # Overflow
-/// Checked against bounds instead of with a checked multiplication (which the AVR would run
-/// as a 0.5 KB library routine): for `v >= 0` the sum fits when `v <= (i32::MAX − d) / (2n)`,
-/// for `v < 0` when `|v| <= 2^30 / n` (then `2·v·n >= i32::MIN`, and adding `d > 0` moves
-/// towards zero).
+/// Within those bounds `|2·v·n| < 2^31 − 2^24` and `d ≤ 2^24`: nothing overflows `i32`, with no
+/// division spent on checking it (the AVR's 32-bit division is its slowest routine).
 fn scale_round(value: i32, numerator: u32, denominator: u32) -> Option<i32> {
-    let numerator_i32 = i32::try_from(numerator).ok()?;
-    let denominator_i32 = i32::try_from(denominator).ok()?;
-    let fits = if value >= 0 {
-        // A zero numerator makes any value fit.
-        (i32::MAX.unsigned_abs() - denominator)
-            .checked_div(numerator.checked_add(numerator)?)
-            .is_none_or(|bound| value.unsigned_abs() <= bound)
-    } else {
-        (1u32 << 30).checked_div(numerator).is_none_or(|bound| value.unsigned_abs() <= bound)
-    };
-    if !fits {
+    const LIMIT: u32 = 1 << 24;
+    if value.unsigned_abs() > LIMIT || numerator > 63 || denominator == 0 || denominator > LIMIT {
         return None;
     }
-    let twice = value.wrapping_mul(numerator_i32).wrapping_mul(2).wrapping_add(denominator_i32);
-    twice.checked_div_euclid(denominator_i32.checked_add(denominator_i32)?)
+    let (n, d) = (numerator as i32, denominator as i32);
+    let twice = value.wrapping_mul(n).wrapping_mul(2).wrapping_add(d);
+    Some(twice.div_euclid(d.wrapping_mul(2)))
 }
 
 #[cfg(test)]

@@ -102,7 +102,12 @@ fn step_scan_should_store_every_point_and_rasterise_them_as_the_host_does() {
         ternary.insert(s.angle_cdeg, s.range_mm);
     }
     assert_eq!(whole_grid(&mut bench, GridKind::Occupancy), occupancy.as_bytes());
-    assert_eq!(whole_grid(&mut bench, GridKind::Ternary), ternary.as_bytes());
+    // The two-bit map is the host's to draw from the samples (protocol §3.8).
+    assert_eq!(
+        bench.ask(Request::Grid { kind: GridKind::Ternary, offset: 0 }),
+        Err(ErrorReply::new(ErrorCode::NotImplemented, 0))
+    );
+    assert!(ternary.as_bytes().iter().any(|&b| b != 0));
     // The head is back at zero, and a second later its motor is reset and off.
     let _ = BuiltinSineTable;
     bench.run_ms(1500);

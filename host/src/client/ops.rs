@@ -54,6 +54,43 @@ pub enum Cell {
 }
 
 impl LocalGrid {
+    /// The two-bit map (unknown / free / occupied) of `samples` on the geometry of the module's
+    /// one-bit map `occupancy`, drawn here with the module's rasteriser (`emr_localmap`): the
+    /// module serves only the one-bit map (protocol §3.8). Its occupied cells are the one-bit
+    /// map's, bit for bit; the beams add the free cells.
+    ///
+    /// # Errors
+    /// [`ClientError::Unexpected`] when the one-bit map's geometry is not a rasteriser's (a
+    /// protocol mismatch).
+    pub fn ternary_like(occupancy: &Self, samples: &[RangeSample]) -> Result<Self, ClientError> {
+        let mismatch = |what: String| ClientError::Unexpected { opcode: 'g', what };
+        // The map is 2·l_mmax / cell wide (docs/scanning.md), so l_mmax = width · cell / 2.
+        let max_range_mm = u32::from(occupancy.width) * u32::from(occupancy.cell_mm) / 2;
+        let rasteriser = u16::try_from(max_range_mm)
+            .ok()
+            .and_then(|max| emr_localmap::Rasteriser::try_new(max, occupancy.cell_mm).ok())
+            .filter(|r| r.width_cells() == occupancy.width && r.height_cells() == occupancy.height)
+            .ok_or_else(|| {
+                mismatch(format!(
+                    "a {} × {} map of {} mm cells fits no rasteriser",
+                    occupancy.width, occupancy.height, occupancy.cell_mm
+                ))
+            })?;
+        let len = usize::from(rasteriser.byte_len(emr_localmap::GridKind::Ternary));
+        let mut grid = emr_localmap::TernaryGrid::try_new(rasteriser, vec![0u8; len])
+            .map_err(|e| mismatch(format!("{e:?}")))?;
+        for sample in samples {
+            grid.insert(sample.angle_cdeg, sample.range_mm);
+        }
+        Ok(Self {
+            kind: GridKind::Ternary,
+            width: occupancy.width,
+            height: occupancy.height,
+            cell_mm: occupancy.cell_mm,
+            bytes: grid.as_bytes().to_vec(),
+        })
+    }
+
     /// The cell at column `x`, row `y`.
     #[must_use]
     pub fn cell(&self, x: u16, y: u16) -> Cell {
@@ -193,7 +230,11 @@ impl<T: Transport> Scanner<T> {
         }
         progress(1.0);
         let samples = self.ranges()?;
-        let grid = self.grid(kind)?;
+        let occupancy = self.module_grid()?;
+        let grid = match kind {
+            GridKind::Occupancy => occupancy,
+            GridKind::Ternary => LocalGrid::ternary_like(&occupancy, &samples)?,
+        };
         Ok(LocalScan { config, started, scan_ms: status.scan_ms, samples, grid })
     }
 
@@ -232,11 +273,22 @@ impl<T: Transport> Scanner<T> {
         }
     }
 
-    /// `g`, repeated: the whole map of `kind`.
+    /// The last scan's map of `kind`: the module's one-bit map (`g`, repeated), or the two-bit
+    /// map drawn here from it and the ranges (`r`; [`LocalGrid::ternary_like`]).
     ///
     /// # Errors
     /// As [`Scanner::request`]; `NoData` before the first scan.
     pub fn grid(&mut self, kind: GridKind) -> Result<LocalGrid, ClientError> {
+        let occupancy = self.module_grid()?;
+        match kind {
+            GridKind::Occupancy => Ok(occupancy),
+            GridKind::Ternary => LocalGrid::ternary_like(&occupancy, &self.ranges()?),
+        }
+    }
+
+    /// `g`, repeated: the module's one-bit map of its last scan.
+    fn module_grid(&mut self) -> Result<LocalGrid, ClientError> {
+        let kind = GridKind::Occupancy;
         let mut bytes = Vec::new();
         loop {
             let offset = u16::try_from(bytes.len()).unwrap_or(u16::MAX);
