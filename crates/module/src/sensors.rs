@@ -131,20 +131,17 @@ pub fn median<B: Board>(board: &mut B, input: u8, samples: u8) -> Result<(u16, b
         }
         *slot = sample(board, input)?;
     }
-    // The median, the value the sorted samples hold at count / 2, found without sorting: the
-    // value with at most count / 2 samples below it and more than count / 2 not above it (at
-    // most 15 values: smaller code than a sort).
-    let rank = count / 2;
-    let mut middle = 0;
-    for &candidate in values.iter() {
-        let below = values.iter().filter(|&&v| v < candidate).count();
-        let not_above = values.iter().filter(|&&v| v <= candidate).count();
-        if below <= rank && rank < not_above {
-            middle = candidate;
-            break;
+    // Insertion sort: at most 15 values, and the smallest code for it.
+    for i in 1..values.len() {
+        let mut j = i;
+        while j > 0 && values[j - 1] > values[j] {
+            values.swap(j - 1, j);
+            j -= 1;
         }
     }
+    let middle = values[count / 2];
     let spike = if input > 8 { SPIKE_CODES / 4 } else { SPIKE_CODES };
-    let noisy = values.iter().any(|&v| v.abs_diff(middle) > spike);
+    // Sorted: the extremes are the samples furthest from the median.
+    let noisy = middle - values[0] > spike || values[count - 1] - middle > spike;
     Ok((middle, noisy))
 }
