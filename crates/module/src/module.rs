@@ -485,20 +485,22 @@ impl State {
             ModuleState::Ready if moving => ModuleState::Moving,
             other => other,
         };
-        let status = Status {
-            protocol_version: PROTOCOL_VERSION,
-            firmware_version: [self.identity[1], self.identity[2], self.identity[3]],
-            mcu: Mcu::from_byte(self.identity[0]),
-            state,
-            reset_cause: self.reset_cause,
-            flags: self.flags.with(StatusFlags::SCAN_AVAILABLE, self.scan.available),
-            uptime_ms: board.now_ms().wrapping_sub(self.started_ms),
-            last_error: self.counters.last_error[0],
-            slots: self.slots,
-            scan_points: if self.scan.available { self.scan.stored } else { 0 },
-            scan_ms: self.scan.last_ms,
-        };
-        written(status.emit(payload))
+        // Protocol §4.3, written in place (the layout of `Status::emit`, which a test compares):
+        // building a `Status` first costs the AVR its copy.
+        let available = self.scan.available;
+        payload[0] = PROTOCOL_VERSION;
+        [payload[1], payload[2], payload[3], payload[4]] =
+            [self.identity[1], self.identity[2], self.identity[3], self.identity[0]];
+        payload[5] = state.to_byte();
+        payload[6] = self.reset_cause.0;
+        payload[7] = self.flags.with(StatusFlags::SCAN_AVAILABLE, available).0;
+        [payload[8], payload[9], payload[10], payload[11]] =
+            board.now_ms().wrapping_sub(self.started_ms).to_le_bytes();
+        payload[12] = self.counters.last_error[0];
+        payload[13..29].copy_from_slice(&self.slots.0);
+        [payload[29], payload[30]] = (if available { self.scan.stored } else { 0 }).to_le_bytes();
+        [payload[31], payload[32], payload[33], payload[34]] = self.scan.last_ms.to_le_bytes();
+        Status::LEN
     }
 }
 

@@ -49,6 +49,13 @@ fn start_should_announce_readiness_with_the_status() {
     assert_eq!(status.reset_cause, ResetCause::WATCHDOG);
     assert!(status.flags.contains(StatusFlags::EEPROM_PRESENT));
     assert_eq!(status.uptime_ms, 0);
+    assert_eq!(status.mcu, Mcu::Atmega328p);
+    assert_eq!(status.firmware_version, [0, 1, 0]);
+    // The module writes the status in place: byte for byte what `Status::emit` makes of it.
+    let mut expected = [0u8; emr_proto::Status::LEN];
+    status.emit(&mut expected).unwrap();
+    let raw = &frames[0];
+    assert_eq!(&raw[3..3 + emr_proto::Status::LEN], &expected[..]);
 }
 
 #[test]
