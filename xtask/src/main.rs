@@ -24,8 +24,8 @@ struct Target {
     feature: &'static str,
     /// Flash the firmware may use (bytes, text + data): what we promise.
     flash_budget: u32,
-    /// Static SRAM (.data + .bss) the firmware may use (bytes): the rest, at least 512 B, is the
-    /// stack (the deepest path measured by the stack test is below that).
+    /// Static SRAM (.data + .bss) the firmware may use (bytes): the rest, at least 768 B, is the
+    /// stack (the deepest path the stack test measured, docs/reliability.md, used 608 B).
     sram_budget: u32,
     flash_size: u32,
     sram_size: u32,
@@ -37,13 +37,13 @@ struct Target {
 }
 
 /// 31 KiB of the 32 KiB parts: the ATmega328P's top 512 B hold the Arduino bootloader
-/// (optiboot), and 512 B more stay free for fixes. 2 KiB of SRAM less a 512 B stack.
+/// (optiboot), and 512 B more stay free for fixes. 2 KiB of SRAM less a 768 B stack.
 const TARGETS: [Target; 3] = [
     Target {
         mcu: "atmega328p",
         feature: "atmega328p",
         flash_budget: 31 * 1024,
-        sram_budget: 1536,
+        sram_budget: 1280,
         flash_size: 32 * 1024,
         sram_size: 2048,
         avrdude_part: "m328p",
@@ -53,7 +53,7 @@ const TARGETS: [Target; 3] = [
         mcu: "atmega32",
         feature: "atmega32",
         flash_budget: 31 * 1024,
-        sram_budget: 1536,
+        sram_budget: 1280,
         flash_size: 32 * 1024,
         sram_size: 2048,
         avrdude_part: "m32",
@@ -64,7 +64,7 @@ const TARGETS: [Target; 3] = [
         mcu: "atmega16",
         feature: "atmega16",
         flash_budget: 15 * 1024,
-        sram_budget: 512,
+        sram_budget: 256,
         flash_size: 16 * 1024,
         sram_size: 1024,
         avrdude_part: "m16",
