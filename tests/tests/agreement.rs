@@ -11,11 +11,19 @@ use emr_proto::{MAX_FRAME_LEN, Request, RequestFrame, ResetCause, Response, Resp
 use emr_tests::Sim;
 use proptest::prelude::*;
 
-/// Status responses carry the uptime, which differs between the two clocks: blank it.
+/// Status responses carry the uptime and power reports the on-times, which differ between the
+/// two clocks (the AVR spends real cycles converting and awake, the reference board none):
+/// blank them.
 fn without_uptime(mut frame: Vec<u8>) -> Vec<u8> {
-    if ResponseFrame::parse(&frame).is_ok_and(|r| matches!(r.outcome, Ok(Response::Status(_)))) {
-        // seq, op, status, then the status payload: uptime at payload bytes 8..12.
-        frame[3 + 8..3 + 12].fill(0);
+    // seq, op, status, then the payload: the status's uptime at payload bytes 8..12, the power
+    // report's four on-times at 2..18.
+    let blank = match ResponseFrame::parse(&frame).map(|r| r.outcome) {
+        Ok(Ok(Response::Status(_))) => Some(8..12),
+        Ok(Ok(Response::Power(_))) => Some(2..18),
+        _ => None,
+    };
+    if let Some(range) = blank {
+        frame[3 + range.start..3 + range.end].fill(0);
         let len = frame.len();
         let crc = emr_proto::crc::crc16(&frame[..len - 2]).to_le_bytes();
         frame[len - 2..].copy_from_slice(&crc);

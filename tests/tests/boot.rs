@@ -72,7 +72,7 @@ fn status_request_should_get_these_exact_bytes() {
         &frame[..11],
         &[0x01, 0xF3, 0x00, PROTOCOL_VERSION, 0x00, 0x01, 0x00, 0x01, 0x01, 0x01, 0x01]
     );
-    assert_eq!(frame.len(), 3 + 29 + 2);
+    assert_eq!(frame.len(), 3 + emr_proto::Status::LEN + 2);
     assert_eq!(
         crc16(&frame[..frame.len() - 2]).to_le_bytes(),
         [frame[frame.len() - 2], frame[frame.len() - 1]]
@@ -101,7 +101,9 @@ fn reset_request_should_restart_through_the_watchdog() {
     assert_eq!((seq, op), (EVENT_SEQ, b'!'));
     let Ok(Response::Status(status)) = result else { panic!() };
     assert_eq!(status.reset_cause, ResetCause::WATCHDOG);
-    assert!(status.uptime_ms < 20);
+    // The start-up's own time: the directory check and both motors' ramp tables (the planner's
+    // setup, 11–24 ms each on the ATmega328P; docs/motion.md), 32 ms measured.
+    assert!(status.uptime_ms < 60, "{} ms", status.uptime_ms);
 }
 
 #[test]

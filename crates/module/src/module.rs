@@ -15,7 +15,7 @@ use emr_proto::{
 use crate::board::{Board, SerialLink};
 use crate::convert::{Converter, ImageFault, adc_kind_of, warm_up_ms};
 use crate::eeprom::{Eeprom, EepromError};
-use crate::motion::{self, Axis, HEAD_FULL_STEPS_PER_REV, MotionError, steps_from_cdeg};
+use crate::motion::{self, Axis, MotionError};
 use crate::scan::{self, Phase, Scan, StoredSamples};
 use crate::sensors::{self, ReadError, Supply};
 
@@ -852,9 +852,7 @@ impl State {
             }
             MotorCommand::MoveTo { angle_cdeg } => {
                 let half = board.with_axis(motor, |axis| axis.half_step());
-                let per_rev =
-                    if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV };
-                steps_from_cdeg(angle_cdeg, per_rev).ok_or(ErrorReply::bad_argument(1))?
+                motion::head_steps_from_cdeg(angle_cdeg, half).ok_or(ErrorReply::bad_argument(1))?
             }
             MotorCommand::GoTo { position_steps } => position_steps,
             _ => 0,
@@ -985,16 +983,15 @@ const fn motor_fault_source(motor: MotorId) -> u8 {
     }
 }
 
-/// Steps per head revolution of motor 1 in its current mode.
-fn head_steps_per_rev<B: Board>(board: &mut B) -> u32 {
-    let half = board.with_axis(MotorId::One, |a| a.half_step());
-    if half { HEAD_FULL_STEPS_PER_REV * 2 } else { HEAD_FULL_STEPS_PER_REV }
+/// Whether motor 1 (the head) runs in half-step mode.
+fn head_half_step<B: Board>(board: &mut B) -> bool {
+    board.with_axis(MotorId::One, |a| a.half_step())
 }
 
 /// The head position of `angle_cdeg` in motor 1's current mode (0 beyond `i32`).
 #[inline(never)]
 fn head_steps<B: Board>(board: &mut B, angle_cdeg: i32) -> i32 {
-    steps_from_cdeg(angle_cdeg, head_steps_per_rev(board)).unwrap_or(0)
+    motion::head_steps_from_cdeg(angle_cdeg, head_half_step(board)).unwrap_or(0)
 }
 
 /// Turns the head (motor 1) to `target_steps` with its ramp (a faulted motor stays).
@@ -1055,11 +1052,12 @@ impl State {
         if board.with_axis(MotorId::One, |a| a.is_moving()) {
             return Err(ErrorReply::new(ErrorCode::Busy, opcode::MOTOR_1));
         }
-        let per_rev = head_steps_per_rev(board);
+        let half = head_half_step(board);
         let model = self.head_model();
-        let start = steps_from_cdeg(i32::from(config.start_cdeg), per_rev)
+        let start = motion::head_steps_from_cdeg(i32::from(config.start_cdeg), half)
             .ok_or(ErrorReply::bad_argument(4))?;
-        let segment = steps_from_cdeg(i32::from(config.step_cdeg), per_rev).unwrap_or(1).max(1);
+        let segment =
+            motion::head_steps_from_cdeg(i32::from(config.step_cdeg), half).unwrap_or(1).max(1);
         let ramp = board.with_axis(MotorId::One, |a| a.config());
         let points = config.points();
         // Continuous mode: one segment per measuring cycle, and a run-up so that the head passes
@@ -1205,8 +1203,8 @@ impl State {
                     }
                     base_ms
                 };
-                let per_rev = head_steps_per_rev(board);
-                let angle = motion::cdeg_from_steps(position - lag_steps, per_rev).unwrap_or(0);
+                let half = head_half_step(board);
+                let angle = motion::head_cdeg_from_steps(position - lag_steps, half).unwrap_or(0);
                 let reading = self.head_reading(board, config.samples);
                 self.store_sample(board, index, angle, reading);
                 let next = index + 1;

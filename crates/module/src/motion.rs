@@ -358,9 +358,10 @@ impl Axis {
             return false;
         }
         // Steps of the current mode to the nearest home state.
-        let stride = i32::from(self.phase_stride());
-        let forward = i32::from(PHASES - self.phase) / stride;
-        let backward = i32::from(self.phase) / stride;
+        // A stride of 1 or 2 half-steps: a shift by 0 or 1.
+        let shift = self.phase_stride() - 1;
+        let forward = i32::from((PHASES - self.phase) >> shift);
+        let backward = i32::from(self.phase >> shift);
         let delta = if forward <= backward { forward } else { -backward };
         let target = self.position_steps().saturating_add(delta);
         self.planner.move_to(target);
@@ -459,15 +460,40 @@ impl Axis {
 #[inline(never)]
 pub fn steps_from_cdeg(angle_cdeg: i32, steps_per_rev: u32) -> Option<i32> {
     // steps = angle · S / 36000, reduced: S / 36000 = (S / g) / (36000 / g).
-    let g = gcd(steps_per_rev, 36_000);
-    scale_round(angle_cdeg, steps_per_rev / g, 36_000 / g)
+    let (steps, cdeg) = reduced(steps_per_rev);
+    scale_round(angle_cdeg, steps, cdeg)
 }
 
 /// The head angle of `steps`, rounded to the nearest hundredth of a degree (halves up).
 #[must_use]
 pub fn cdeg_from_steps(steps: i32, steps_per_rev: u32) -> Option<i32> {
+    let (per_rev, cdeg) = reduced(steps_per_rev);
+    scale_round(steps, cdeg, per_rev)
+}
+
+/// `(S / g, 36000 / g)` for `g = gcd(S, 36000)`.
+const fn reduced(steps_per_rev: u32) -> (u32, u32) {
     let g = gcd(steps_per_rev, 36_000);
-    scale_round(steps, 36_000 / g, steps_per_rev / g)
+    (steps_per_rev / g, 36_000 / g)
+}
+
+/// The head's `(S / g, 36000 / g)` in full- and half-step mode, worked out by the compiler.
+const HEAD_RATIOS: [(u32, u32); 2] =
+    [reduced(HEAD_FULL_STEPS_PER_REV), reduced(HEAD_FULL_STEPS_PER_REV * 2)];
+
+/// [`steps_from_cdeg`] for the head ([`HEAD_DRIVE`]) in full- or half-step mode, with no
+/// division but the rounding one.
+#[must_use]
+pub fn head_steps_from_cdeg(angle_cdeg: i32, half_step: bool) -> Option<i32> {
+    let (steps, cdeg) = HEAD_RATIOS[usize::from(half_step)];
+    scale_round(angle_cdeg, steps, cdeg)
+}
+
+/// [`cdeg_from_steps`] for the head in full- or half-step mode.
+#[must_use]
+pub fn head_cdeg_from_steps(steps: i32, half_step: bool) -> Option<i32> {
+    let (per_rev, cdeg) = HEAD_RATIOS[usize::from(half_step)];
+    scale_round(steps, cdeg, per_rev)
 }
 
 /// `value · numerator / denominator` rounded half up, `floor((2·v·n + d) / (2·d))`; `None`
