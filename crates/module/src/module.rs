@@ -112,20 +112,13 @@ struct State {
     idle_since_ms: [Option<u32>; 2],
 }
 
-/// The options of protocol §3.11.
-#[derive(Debug, Clone, Copy)]
-struct Options {
-    /// The I²C slave address (key 1).
-    i2c_address: u8,
-    /// The drive mode's poll period, ms (key 2).
-    drive_poll_ms: u16,
-    /// Standing time before a stepper is reset to home and disabled, ms; 0 never (key 3).
-    motor_idle_off_ms: u16,
-}
+/// The options of protocol §3.11, by key − 1: the I²C slave address (key 1), the drive mode's
+/// poll period in ms (key 2), the standing time in ms before a stepper is reset to home and
+/// disabled, 0 never (key 3).
+type Options = [u16; 3];
 
-impl Options {
-    const DEFAULT: Self = Self { i2c_address: 0x2A, drive_poll_ms: 50, motor_idle_off_ms: 1000 };
-}
+/// The options' defaults.
+const DEFAULT_OPTIONS: Options = [0x2A, 50, 1000];
 
 /// Conversions in the burst behind one reading of a scan angle in step-and-measure mode: their
 /// median rejects the sensor's output spikes (about a millisecond each).
@@ -191,7 +184,7 @@ impl Module {
                 angle: AngleReadings::NONE,
                 // Zero here, the defaults at `start`: a non-zero byte would move the whole
                 // module from `.bss` to `.data`, and its image into the flash.
-                options: Options { i2c_address: 0, drive_poll_ms: 0, motor_idle_off_ms: 0 },
+                options: [0; 3],
                 idle_since_ms: [None; 2],
             },
         }
@@ -221,7 +214,7 @@ impl Module {
             let _ = configure_axis(board, motor, &config, config);
             board.set_driver(motor, false, false, false);
         }
-        state.options = Options::DEFAULT;
+        state.options = DEFAULT_OPTIONS;
         state.state = ModuleState::Ready;
         let len = state.status(board, self.reply.payload());
         self.reply.finish_in_place(EVENT_SEQ, opcode::READY, len);
@@ -956,7 +949,7 @@ impl State {
                 (_, false) => *slot = None,
                 (None, true) => *slot = Some(now),
                 (Some(since), true) => {
-                    let limit = self.options.motor_idle_off_ms;
+                    let limit = self.options[2];
                     if limit != 0 && now.wrapping_sub(since) >= u32::from(limit) {
                         *slot = None;
                         board.with_axis(motor, Axis::request_disable_later);
@@ -1389,7 +1382,7 @@ impl State {
     }
 
     /// `g`: up to 48 bytes of the local map from `offset` (protocol §4.8): the one-bit map from
-    /// the EEPROM's map region, the two-bit map rasterised from the stored samples.
+    /// the EEPROM's map region; the two-bit map is the host's.
     fn grid<B: Board>(
         &mut self,
         board: &mut B,
@@ -1430,49 +1423,36 @@ impl State {
         Ok(11 + len)
     }
 
-    /// `p`: sensor power and the power report (protocol §3.10, §4.9).
     /// `o`: reads or sets an option (protocol §3.11). Storing them in the EEPROM's start-up
     /// variables (`o 0xFF`) is not built: it answers `NotImplemented`.
     fn option(&mut self, command: OptionCommand, payload: &mut [u8; MAX_PAYLOAD]) -> Answer {
-        let options = &mut self.options;
         let (key, value) = match command {
             OptionCommand::Save => return Err(ErrorReply::new(ErrorCode::NotImplemented, 0)),
             OptionCommand::Get { key } => (key, None),
             OptionCommand::Set { key, value } => (key, Some(value)),
         };
-        let current = match key {
-            option_key::I2C_ADDRESS => {
-                if let Some(value) = value {
-                    // Seed Table 8: 0x00–0x07 and 0x78–0x7F are reserved addresses.
-                    if !(0x08..=0x77).contains(&value) {
-                        return Err(ErrorReply::bad_argument(1));
-                    }
-                    options.i2c_address = value as u8;
-                }
-                u16::from(options.i2c_address)
+        let slot = self
+            .options
+            .get_mut(usize::from(key.wrapping_sub(1)))
+            .ok_or(ErrorReply::bad_argument(0))?;
+        if let Some(value) = value {
+            let valid = match key {
+                // Seed Table 8: 0x00–0x07 and 0x78–0x7F are reserved addresses.
+                option_key::I2C_ADDRESS => (0x08..=0x77).contains(&value),
+                option_key::DRIVE_POLL_MS => value != 0,
+                _ => true,
+            };
+            if !valid {
+                return Err(ErrorReply::bad_argument(1));
             }
-            option_key::DRIVE_POLL_MS => {
-                if let Some(value) = value {
-                    if value == 0 {
-                        return Err(ErrorReply::bad_argument(1));
-                    }
-                    options.drive_poll_ms = value;
-                }
-                options.drive_poll_ms
-            }
-            option_key::MOTOR_IDLE_OFF_MS => {
-                if let Some(value) = value {
-                    options.motor_idle_off_ms = value;
-                }
-                options.motor_idle_off_ms
-            }
-            _ => return Err(ErrorReply::bad_argument(0)),
-        };
+            *slot = value;
+        }
         payload[0] = key;
-        [payload[1], payload[2]] = current.to_le_bytes();
+        [payload[1], payload[2]] = slot.to_le_bytes();
         Ok(3)
     }
 
+    /// `p`: sensor power and the power report (protocol §3.10, §4.9).
     fn power<B: Board>(
         &mut self,
         board: &mut B,
