@@ -124,11 +124,34 @@ const DEFAULT_OPTIONS: Options = [0x2A, 50, 1000];
 /// median rejects the sensor's output spikes (about a millisecond each).
 const BURST: u8 = 3;
 
-/// From one reading of a scan angle to the next: the sensor's measuring cycle with the data
-/// sheets' tolerance (±25 %) and a millisecond, so that the next reading certainly comes from the
-/// next measurement.
-fn reading_gap_ms(model: u8) -> u32 {
-    scan::cycle_us(model) / 800 + 1
+/// A sensor class's scan timing, worked out by the compiler from its measuring cycle.
+#[derive(Clone, Copy)]
+struct Timing {
+    cycle_us: u32,
+    /// From one reading of a scan angle to the next: the sensor's measuring cycle with the data
+    /// sheets' tolerance (±25 %) and a millisecond, so that the next reading certainly comes
+    /// from the next measurement.
+    gap_ms: u32,
+    /// [`scan::settle_ms`].
+    settle_ms: u32,
+    /// Half a cycle plus the output delay, in units of 100 µs (the continuous scan's lag).
+    lag_100us: u32,
+}
+
+/// The timing of `model`'s class: the data sheets give two measuring cycles.
+fn timing(model: u8) -> Timing {
+    const fn of(model: u8) -> Timing {
+        let cycle_us = scan::cycle_us(model);
+        Timing {
+            cycle_us,
+            gap_ms: cycle_us / 800 + 1,
+            settle_ms: scan::settle_ms(model) as u32,
+            lag_100us: (cycle_us / 2 + 5000) / 100,
+        }
+    }
+    const SLOW: Timing = of(emr_eeprom::sensor_model::GP2Y0A02YK0F);
+    const FAST: Timing = of(emr_eeprom::sensor_model::GP2Y0A41SK0F);
+    if scan::cycle_us(model) == FAST.cycle_us { FAST } else { SLOW }
 }
 
 impl AngleReadings {
@@ -592,29 +615,26 @@ impl State {
         warm_up_ms(self.model_of(sensor.number()))
     }
 
-    /// Median raw reading of `sensor`, after its warm-up.
+    /// The median of `samples` conversions of `sensor` once its output is valid, and whether a
+    /// spike was rejected; a reading at a rail latches the input faulty (`check_rails`).
     #[inline(never)]
     fn raw_reading_with<B: Board>(
         &mut self,
         board: &mut B,
         sensor: SensorId,
+        samples: u8,
     ) -> Result<(u16, bool), ErrorReply> {
         let warm_up = self.warm_up_of(sensor);
         self.supply.ready(board, sensor.number(), warm_up);
         let reading =
-            sensors::median(board, sensor.number(), sensors::READ_SAMPLES).map_err(|error| {
-                match error {
-                    ReadError::NoConverter => {
-                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Converter as u8)
-                    }
-                    ReadError::Bus => {
-                        self.counters.flags =
-                            self.counters.flags.with(emr_proto::FaultFlags::I2C_BUS, true);
-                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::I2cBus as u8)
-                    }
-                    ReadError::Faulty => {
-                        ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8)
-                    }
+            sensors::median(board, sensor.number(), samples).map_err(|error| match error {
+                ReadError::NoConverter => {
+                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Converter as u8)
+                }
+                ReadError::Bus => {
+                    self.counters.flags =
+                        self.counters.flags.with(emr_proto::FaultFlags::I2C_BUS, true);
+                    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::I2cBus as u8)
                 }
             })?;
         self.check_rails(board, sensor.number(), reading.0);
@@ -630,10 +650,11 @@ impl State {
     #[inline(never)]
     fn check_rails<B: Board>(&mut self, board: &mut B, input: u8, raw: u16) -> bool {
         let index = usize::from(input - 1);
-        // About 20 mV and 4.9 V (a far wall reads 0.1 V, the output's peak 3.2 V).
-        let (low, high) = if input > 8 { (1, 250) } else { (4, 1000) };
+        // About 20 mV and 4.9 V (a far wall reads 0.1 V, the output's peak 3.2 V), in 10-bit
+        // codes: a PCF8591's 8-bit code counts four.
+        let code = if input > 8 { raw << 2 } else { raw };
         let bit = 1u32 << index;
-        if (raw <= low || raw >= high) && self.slot_state(index) != SlotState::Empty {
+        if !(5..1000).contains(&code) && self.slot_state(index) != SlotState::Empty {
             self.counters.faulty_sensors |= bit;
             self.counters.flags = self.counters.flags.with(emr_proto::FaultFlags::SENSOR, true);
             self.supply.select(board, None);
@@ -665,7 +686,7 @@ impl State {
         board: &mut B,
         sensor: SensorId,
     ) -> Result<u16, ErrorReply> {
-        self.raw_reading_with(board, sensor).map(|(raw, _)| raw)
+        self.raw_reading_with(board, sensor, sensors::READ_SAMPLES).map(|(raw, _)| raw)
     }
 
     #[inline(never)]
@@ -674,7 +695,7 @@ impl State {
         board: &mut B,
         sensor: SensorId,
     ) -> Result<Distance, ErrorReply> {
-        let (raw, noisy) = self.raw_reading_with(board, sensor)?;
+        let (raw, noisy) = self.raw_reading_with(board, sensor, sensors::READ_SAMPLES)?;
         if self.counters.faulty_sensors & (1 << (sensor.number() - 1)) != 0 {
             return Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
         }
@@ -1055,14 +1076,15 @@ impl State {
         let points = config.points();
         // Continuous mode: one segment per measuring cycle, and a run-up so that the head passes
         // the first angle at that rate.
-        let cycle_us = scan::cycle_us(model);
+        let timing = timing(model);
+        let cycle_us = timing.cycle_us;
         let sweep_sps = u32::try_from(segment).unwrap_or(1).saturating_mul(1_000_000) / cycle_us;
         let estimate_ms = match config.mode {
             emr_proto::ScanMode::StepAndMeasure => {
                 let move_ms = u32::try_from(segment).unwrap_or(0) * 1000
                     / u32::from(ramp.start_rate_sps.max(1));
-                let gaps = u32::from(config.samples.clamp(1, 15) - 1) * reading_gap_ms(model);
-                u32::from(points) * (u32::from(scan::settle_ms(model)) + move_ms + gaps)
+                let gaps = u32::from(config.samples.clamp(1, 15) - 1) * timing.gap_ms;
+                u32::from(points) * (timing.settle_ms + move_ms + gaps)
             }
             emr_proto::ScanMode::Continuous => u32::from(points) * cycle_us / 1000 + 200,
         };
@@ -1112,8 +1134,8 @@ impl State {
         let now = board.now_ms();
         let config = self.scan.taken_with;
         let standing = !board.with_axis(MotorId::One, |a| a.is_moving());
-        let model = self.head_model();
-        let settled = |now: u32| now.wrapping_add(u32::from(scan::settle_ms(model)));
+        let timing = timing(self.head_model());
+        let settled = |now: u32| now.wrapping_add(timing.settle_ms);
         let head_faulty = self.counters.faulty_sensors & 1 != 0;
         let acquiring = !matches!(self.scan.phase, Phase::Idle | Phase::Returning);
         if acquiring && (board.with_axis(MotorId::One, |a| a.faulted()) || head_faulty) {
@@ -1146,17 +1168,15 @@ impl State {
                 }
                 // One reading per measurement (each a burst's median against spikes), the
                 // next a measuring cycle later; their mean is the angle's sample.
-                let reading = self.head_reading(board, BURST);
+                let reading = self.raw_reading_with(board, SensorId::HEAD, BURST);
                 let angle = &mut self.angle;
                 if let Ok((raw, noisy)) = reading {
                     angle.taken += 1;
                     angle.sum += raw;
                     angle.noisy |= noisy;
                     if angle.taken < config.samples.clamp(1, 15) {
-                        return self.scan.phase = Phase::Settling {
-                            index,
-                            until_ms: now.wrapping_add(reading_gap_ms(model)),
-                        };
+                        return self.scan.phase =
+                            Phase::Settling { index, until_ms: now.wrapping_add(timing.gap_ms) };
                     }
                 }
                 let taken = u16::from(angle.taken.max(1));
@@ -1172,14 +1192,13 @@ impl State {
                 }
             }
             Phase::Sweeping { index, base_ms } => {
-                let cycle_us = scan::cycle_us(model);
+                let cycle_us = timing.cycle_us;
                 let (position, rate) =
                     board.with_axis(MotorId::One, |a| (a.position_steps(), a.rate_sps()));
                 // A reading is the last measurement's: its middle was half a cycle plus the
                 // output delay ago (docs/scanning.md), and the head turned on meanwhile. At most
                 // 65,535 steps/s times 30 ms: the product fits u32.
-                let lag_steps =
-                    i32::try_from(rate * ((cycle_us / 2 + 5000) / 100) / 10_000).unwrap_or(0);
+                let lag_steps = i32::try_from(rate * timing.lag_100us / 10_000).unwrap_or(0);
                 let base_ms = if index == 0 {
                     // The first sample when the measurement behind it was centred on the first
                     // angle; the following ones one measuring cycle apart.
@@ -1198,7 +1217,7 @@ impl State {
                 };
                 let half = head_half_step(board);
                 let angle = motion::head_cdeg_from_steps(position - lag_steps, half).unwrap_or(0);
-                let reading = self.head_reading(board, config.samples);
+                let reading = self.raw_reading_with(board, SensorId::HEAD, config.samples);
                 self.store_sample(board, index, angle, reading);
                 let next = index + 1;
                 if next < config.points() && !standing {
@@ -1216,21 +1235,6 @@ impl State {
         };
     }
 
-    /// The median of `burst` conversions of the head sensor, once its output is valid.
-    fn head_reading<B: Board>(
-        &mut self,
-        board: &mut B,
-        burst: u8,
-    ) -> Result<(u16, bool), sensors::ReadError> {
-        let warm_up = self.warm_up_of(SensorId::HEAD);
-        self.supply.ready(board, SensorId::HEAD.number(), warm_up);
-        let reading = sensors::median(board, SensorId::HEAD.number(), burst)?;
-        if self.check_rails(board, SensorId::HEAD.number(), reading.0) {
-            return Err(sensors::ReadError::Faulty);
-        }
-        Ok(reading)
-    }
-
     /// Converts the head sensor's reading (a code and whether a spike was rejected) and stores
     /// it as sample `index` at `angle_cdeg`.
     #[inline(never)]
@@ -1239,7 +1243,7 @@ impl State {
         board: &mut B,
         index: u16,
         angle_cdeg: i32,
-        reading: Result<(u16, bool), sensors::ReadError>,
+        reading: Result<(u16, bool), ErrorReply>,
     ) {
         let (range_mm, quality) = match reading {
             Ok((raw, noisy)) => {

@@ -26,8 +26,6 @@ pub enum ReadError {
     NoConverter,
     /// The I²C bus failed while reading a PCF8591.
     Bus,
-    /// The input reads at a rail: its sensor is faulty and switched off.
-    Faulty,
 }
 
 /// The supply line of input `input`.
