@@ -25,7 +25,7 @@ struct Target {
     /// Flash the firmware may use (bytes, text + data): what we promise.
     flash_budget: u32,
     /// Static SRAM (.data + .bss) the firmware may use (bytes): the rest, at least 768 B, is the
-    /// stack (the deepest path the stack test measured, docs/reliability.md, used 608 B).
+    /// stack (the deepest path the stack test `faults_budget` measures used 626 B).
     sram_budget: u32,
     flash_size: u32,
     sram_size: u32,
@@ -36,13 +36,14 @@ struct Target {
     fits: bool,
 }
 
-/// 31 KiB of the 32 KiB parts: the ATmega328P's top 512 B hold the Arduino bootloader
-/// (optiboot), and 512 B more stay free for fixes. 2 KiB of SRAM less a 768 B stack.
+/// The ATmega328P's flash less its top 512 B, where an Arduino board keeps its bootloader
+/// (optiboot), so that the firmware can be uploaded through it; the ATmega32's less 256 B (it is
+/// programmed over ISP, no bootloader). 2 KiB of SRAM less a 768 B stack.
 const TARGETS: [Target; 3] = [
     Target {
         mcu: "atmega328p",
         feature: "atmega328p",
-        flash_budget: 31 * 1024,
+        flash_budget: 32 * 1024 - 512,
         sram_budget: 1280,
         flash_size: 32 * 1024,
         sram_size: 2048,
@@ -52,7 +53,7 @@ const TARGETS: [Target; 3] = [
     Target {
         mcu: "atmega32",
         feature: "atmega32",
-        flash_budget: 31 * 1024,
+        flash_budget: 32 * 1024 - 256,
         sram_budget: 1280,
         flash_size: 32 * 1024,
         sram_size: 2048,
@@ -478,7 +479,15 @@ fn test_all() -> Result<()> {
     // The phase-drive variant, for its simulator test.
     build_firmware(&toolchain, &Build { target: TARGETS[0], phase_drive: true })?;
     step("tests (host and simulator)");
-    status(cargo_host(&["test", "--workspace", "--all-features"]).env("RUSTFLAGS", "-D warnings"))?;
+    // The firmware was just built: a simulator test that cannot find it fails instead of
+    // skipping.
+    status(
+        cargo_host(&["test", "--workspace", "--all-features"])
+            .env("RUSTFLAGS", "-D warnings")
+            .env("EMR_REQUIRE_FIRMWARE", "1"),
+    )?;
+    step("cycle benchmarks (simavr)");
+    bench_avr(&toolchain, false)?;
     println!("\nall steps passed");
     Ok(())
 }
