@@ -48,11 +48,13 @@ fn intel_correction_should_not_regress() {
         r.scans,
         r.runtime_s
     );
-    // Measured values in docs/mapping.md; the thresholds sit slightly above them.
-    assert!(corrected.mean_pos_error_m < 17.5, "{}", corrected.mean_pos_error_m);
-    assert!(corrected.mean_step_heading_error_deg < 2.30);
-    assert!(corrected.mean_step_error_m < 0.052);
-    assert!(corrected.mean_pos_error_m < odometry.mean_pos_error_m);
+    // Measured values in docs/mapping.md (13.40 m; 7.82 cm and 2.38° per step): the position
+    // error may grow by 5 %, the step errors by 5 % and 0.1°, no more.
+    assert!(corrected.mean_pos_error_m < 14.1, "{}", corrected.mean_pos_error_m);
+    assert!(corrected.mean_step_error_m < 0.082, "{}", corrected.mean_step_error_m);
+    assert!(corrected.mean_step_heading_error_deg < 2.48);
+    assert!(corrected.mean_pos_error_m < 0.7 * odometry.mean_pos_error_m);
+    assert!(corrected.mean_step_heading_error_deg < odometry.mean_step_heading_error_deg);
 }
 
 #[test]

@@ -43,8 +43,7 @@ fn summary(label: &str, r: &Report) -> String {
 }
 
 #[test]
-fn full_circle_tour_should_halve_the_position_error_and_map_the_walls() {
-    let mut precision_sum = 0.0;
+fn full_circle_tour_should_remove_most_of_the_drift_and_map_the_walls() {
     let mut failures = Vec::new();
     for seed in 1..=4 {
         let r = run(std::f64::consts::TAU, seed);
@@ -52,14 +51,12 @@ fn full_circle_tour_should_halve_the_position_error_and_map_the_walls() {
         let odometry = r.mean_pos_error_odometry_m.unwrap();
         let corrected = r.mean_pos_error_corrected_m.unwrap();
         let (precision, recall) = (r.wall_cell_precision.unwrap(), r.wall_cell_recall.unwrap());
-        precision_sum += precision;
         // Thresholds: docs/mapping.md, "Tours".
-        if corrected > 0.5 * odometry || precision < 0.45 || recall < 0.70 {
+        if corrected > 0.2 * odometry || corrected > 0.02 || precision < 0.95 || recall < 0.90 {
             failures.push(seed);
         }
     }
     assert!(failures.is_empty(), "seeds {failures:?}");
-    assert!(precision_sum / 4.0 >= 0.70, "{}", precision_sum / 4.0);
 }
 
 #[test]

@@ -27,6 +27,7 @@ use std::collections::BTreeSet;
 
 use nalgebra::Point2;
 
+use super::range::RangeModel;
 use super::{Beam, Pose};
 use crate::room::traverse_cells;
 
@@ -99,8 +100,8 @@ pub struct OccupancyGrid {
     width: usize,
     height: usize,
     log_odds: Vec<f32>,
-    /// Per cell: the sums of the hit points' offsets from the cell's lower-left corner
-    /// (metres) and the number of hits, for [`OccupancyGrid::hit_mean`].
+    /// Per cell: the weighted sums of the hit points' offsets from the cell's lower-left
+    /// corner (metres) and the sum of the weights, for [`OccupancyGrid::hit_mean`].
     hits: Vec<[f32; 3]>,
     scratch: Vec<(usize, bool)>,
 }
@@ -136,6 +137,20 @@ impl OccupancyGrid {
             hits: Vec::new(),
             scratch: Vec::new(),
         })
+    }
+
+    /// An empty grid with the same parameters.
+    #[must_use]
+    pub fn emptied(&self) -> Self {
+        Self {
+            params: self.params,
+            min_cell: (0, 0),
+            width: 0,
+            height: 0,
+            log_odds: Vec::new(),
+            hits: Vec::new(),
+            scratch: Vec::new(),
+        }
     }
 
     /// The parameters.
@@ -194,8 +209,8 @@ impl OccupancyGrid {
         state_of(f64::from(self.log_odds(cell)))
     }
 
-    /// The mean of the beam end points that fell into a cell, world frame (its centre if
-    /// none did). Walls rarely run through cell centres: the matcher uses these points to
+    /// The mean of the beam end points that fell into a cell, each weighted by `1/σ²` of its
+    /// reading, world frame (its centre if none did). Walls rarely run through cell centres: the matcher uses these points to
     /// place a wall inside its cell to better than the cell size.
     #[must_use]
     pub fn hit_mean(&self, cell: (i64, i64)) -> Point2<f64> {
@@ -280,34 +295,50 @@ impl OccupancyGrid {
         true
     }
 
-    /// Inserts one scan taken at `pose` (the sensor's pose, world frame).
+    /// Inserts one scan taken at `pose` (the sensor's pose, world frame), trusting each
+    /// reading as `range` says ([`RangeModel`]).
     ///
-    /// Beams with a range above `max_range_m` are treated as no-return beams; no-return
-    /// beams clear cells up to `max_range_m`. Non-finite ranges and angles are skipped.
-    /// Returns `false`, changing nothing, if the scan lies outside the size limit.
-    pub fn insert_scan(&mut self, pose: &Pose, beams: &[Beam], max_range_m: f64) -> bool {
+    /// - A reading within the range limit whose σ is at most `range.max_hit_sigma_m` marks
+    ///   its end point's cell a hit and clears the cells before `r − 2σ(r)`; its end point
+    ///   adds to the cell's mean with weight `1/σ²`.
+    /// - A noisier reading only clears the cells before `r − 2σ(r)`.
+    /// - A no-return beam (no reading, or one beyond the limit) clears the cells up to
+    ///   `range.clear_no_return_m`.
+    ///
+    /// Non-finite ranges and angles are skipped. Returns `false`, changing nothing, if the
+    /// scan lies outside the size limit.
+    pub fn insert_scan(&mut self, pose: &Pose, beams: &[Beam], range: &RangeModel) -> bool {
         let origin = Point2::from(pose.translation.vector);
         let c = self.params.cell_m;
-        let ends: Vec<(Point2<f64>, bool)> = beams
+        let max_range_m = range.max_range_m;
+        let clear_m = range.clear_no_return_m.min(max_range_m);
+        let ends: Vec<(Option<WeightedHit>, Point2<f64>)> = beams
             .iter()
             .filter(|b| b.angle_rad.is_finite())
             .filter_map(|b| match b.range_m {
                 Some(r) if r.is_finite() && r >= 0.0 && r <= max_range_m => {
-                    Some((beam_end(pose, b.angle_rad, r), true))
+                    let sigma = range.sigma_m(r);
+                    let cleared = beam_end(pose, b.angle_rad, (r - 2.0 * sigma).max(0.0));
+                    let hit = range
+                        .marks_wall(r)
+                        .then(|| (beam_end(pose, b.angle_rad, r), 1.0 / (sigma * sigma)));
+                    Some((hit, cleared))
                 }
                 Some(r) if r.is_nan() => None,
-                _ if max_range_m.is_finite() && max_range_m > 0.0 => {
-                    Some((beam_end(pose, b.angle_rad, max_range_m), false))
+                _ if clear_m.is_finite() && clear_m > 0.0 => {
+                    Some((None, beam_end(pose, b.angle_rad, clear_m)))
                 }
                 _ => None,
             })
             .collect();
         let mut low = self.cell_of(origin);
         let mut high = low;
-        for (end, _) in &ends {
-            let cell = self.cell_of(*end);
-            low = (low.0.min(cell.0), low.1.min(cell.1));
-            high = (high.0.max(cell.0), high.1.max(cell.1));
+        for (hit, cleared) in &ends {
+            for point in hit.map(|h| h.0).iter().chain([cleared]) {
+                let cell = self.cell_of(*point);
+                low = (low.0.min(cell.0), low.1.min(cell.1));
+                high = (high.0.max(cell.0), high.1.max(cell.1));
+            }
         }
         if !self.ensure(low, high) {
             return false;
@@ -315,18 +346,28 @@ impl OccupancyGrid {
         let mut updates = std::mem::take(&mut self.scratch);
         updates.clear();
         let from = (origin.x / c, origin.y / c);
-        for &(end, is_hit) in &ends {
-            let end_cell = self.cell_of(end);
-            if is_hit && let Some(k) = self.index(end_cell) {
-                let corner = (end_cell.0 as f64 * c, end_cell.1 as f64 * c);
+        for &(hit, cleared) in &ends {
+            let hit_cell = hit.map(|(end, _)| self.cell_of(end));
+            if let (Some((end, weight)), Some(cell)) = (hit, hit_cell)
+                && let Some(k) = self.index(cell)
+            {
+                let corner = (cell.0 as f64 * c, cell.1 as f64 * c);
                 let sums = &mut self.hits[k];
-                sums[0] += (end.x - corner.0) as f32;
-                sums[1] += (end.y - corner.1) as f32;
-                sums[2] += 1.0;
+                sums[0] += ((end.x - corner.0) * weight) as f32;
+                sums[1] += ((end.y - corner.1) * weight) as f32;
+                sums[2] += weight as f32;
+                updates.push((k, true));
             }
-            traverse_cells(from, (end.x / c, end.y / c), |cell| {
-                if let Some(k) = self.index(cell) {
-                    updates.push((k, is_hit && cell == end_cell));
+            // The cleared part: every cell the beam crosses before its end, but not the cell
+            // of its hit.
+            let clear_cell = self.cell_of(cleared);
+            traverse_cells(from, (cleared.x / c, cleared.y / c), |cell| {
+                let is_last = cell == clear_cell;
+                if Some(cell) != hit_cell
+                    && (!is_last || hit.is_none())
+                    && let Some(k) = self.index(cell)
+                {
+                    updates.push((k, false));
                 }
             });
         }
@@ -347,6 +388,9 @@ impl OccupancyGrid {
         true
     }
 }
+
+/// A beam's end point and its weight `1/σ²`.
+type WeightedHit = (Point2<f64>, f64);
 
 /// The end point of a beam at `angle_rad` (body frame) and `range_m`.
 #[must_use]
@@ -377,7 +421,11 @@ mod tests {
         let mut grid = OccupancyGrid::new(GridParams::default()).unwrap();
         let beams = [Beam { angle_rad: 0.0, range_m: Some(1.0) }];
         for _ in 0..4 {
-            assert!(grid.insert_scan(&pose(0.025, 0.025, 0.0), &beams, 1.5));
+            assert!(grid.insert_scan(
+                &pose(0.025, 0.025, 0.0),
+                &beams,
+                &RangeModel::constant(1.5, 0.005)
+            ));
         }
         assert_eq!(grid.state((20, 0)), CellState::Occupied);
         assert_eq!(grid.state((10, 0)), CellState::Free);
@@ -390,7 +438,7 @@ mod tests {
         let mut grid = OccupancyGrid::new(GridParams::default()).unwrap();
         let beams = [Beam { angle_rad: 0.0, range_m: None }];
         for _ in 0..50 {
-            grid.insert_scan(&pose(0.0, 0.0, 0.0), &beams, 1.0);
+            grid.insert_scan(&pose(0.0, 0.0, 0.0), &beams, &RangeModel::constant(1.0, 0.005));
         }
         assert_eq!(grid.log_odds((5, 0)), GridParams::default().min_log_odds);
         assert_eq!(grid.log_odds((25, 0)), 0.0);
@@ -400,7 +448,7 @@ mod tests {
     fn growing_should_keep_the_cells() {
         let mut grid = OccupancyGrid::new(GridParams::default()).unwrap();
         let beams = [Beam { angle_rad: 0.0, range_m: Some(0.5) }];
-        grid.insert_scan(&pose(0.0, 0.0, 0.0), &beams, 1.5);
+        grid.insert_scan(&pose(0.0, 0.0, 0.0), &beams, &RangeModel::constant(1.5, 0.005));
         let before: Vec<_> = grid.cells().filter(|c| c.1 != 0.0).collect();
         assert!(grid.ensure((-500, -500), (500, 500)));
         let after: Vec<_> = grid.cells().filter(|c| c.1 != 0.0).collect();

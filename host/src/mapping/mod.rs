@@ -8,7 +8,11 @@
 //! 2. [`Mapper::add_scan`] predicts the scan's pose from the previous corrected pose and the
 //!    odometry increment (and a compass heading, if there is one), refines it against the
 //!    map built so far ([`matcher`]), and inserts the scan at the refined pose ([`grid`]).
-//! 3. [`run`] scores the result against a reference (the log's corrected poses, the tour's
+//!    The odometry's and the compass's uncertainty ([`prior`]) weigh the prediction, and the
+//!    sensor's range noise ([`range`]) decides how much each reading says about the walls.
+//! 3. [`Mapper::refine`] (tours) moves blocks of scans as rigid bodies against the map of
+//!    the others, undoing the errors of the first, one-pass matches.
+//! 4. [`run`] scores the result against a reference (the log's corrected poses, the tour's
 //!    true poses, the room's true walls) and writes the map as ROS map_server files
 //!    ([`mapfile`]), a PNG with the trajectories ([`render`]) and a JSON report.
 //!
@@ -39,15 +43,19 @@ pub mod grid;
 pub mod mapfile;
 pub mod matcher;
 pub mod pose;
+pub mod prior;
+pub mod range;
 pub mod render;
 pub mod rng;
 pub mod run;
 pub mod tour;
 
 pub use grid::{GridParams, OccupancyGrid};
-pub use matcher::{MatchOutcome, MatcherParams, PriorSigma};
+pub use matcher::{MatchOutcome, MatcherParams};
 pub use pose::Pose;
-pub use run::{Mapper, MapperParams, PriorModel};
+pub use prior::{PoseCovariance, Prediction, PriorModel};
+pub use range::RangeModel;
+pub use run::{Mapper, MapperParams};
 
 /// One beam of a scan, in the robot's body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -31,67 +31,19 @@ use serde::Serialize;
 use super::carmen::CarmenScan;
 use super::grid::{GridError, GridParams, OccupancyGrid};
 use super::mapfile::{MapFileError, MapImage};
-use super::matcher::{MatchOutcome, MatcherParams, PriorSigma, end_points, match_scan};
-use super::pose::{Pose, between, pose, to_xy_yaw, wrap_angle, yaw_from_compass_heading};
+use super::matcher::{MatchOutcome, MatcherParams, end_points, match_scan, rematch_scan};
+use super::prior::PriorModel;
+use super::range::RangeModel;
+use nalgebra::Matrix3;
+
+use super::pose::{
+    Pose, between, compass_heading_from_yaw, to_xy_yaw, wrap_angle, yaw_from_compass_heading,
+};
+use super::prior::{PoseCovariance, Prediction};
 use super::render::{CORRECTED_RGB, MapCanvas, ODOMETRY_RGB, REFERENCE_RGB, Trajectory};
 use super::tour::TourStop;
 use super::{Beam, Compass};
 use crate::room::Room;
-
-/// Uncertainty of an odometry increment, as the matcher's prior: σ grows with the distance
-/// driven and the angle turned.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PriorModel {
-    /// σ of the position at no motion, metres.
-    pub xy_base_m: f64,
-    /// σ of the position per metre driven.
-    pub xy_per_m: f64,
-    /// σ of the heading at no motion, radians.
-    pub yaw_base_rad: f64,
-    /// σ of the heading per radian turned.
-    pub yaw_per_rad: f64,
-    /// σ of the heading per metre driven.
-    pub yaw_per_m: f64,
-}
-
-impl Default for PriorModel {
-    fn default() -> Self {
-        Self {
-            xy_base_m: 0.03,
-            xy_per_m: 0.1,
-            yaw_base_rad: 0.03,
-            yaw_per_rad: 0.1,
-            yaw_per_m: 0.05,
-        }
-    }
-}
-
-impl PriorModel {
-    /// The prior for an odometry with the noise of a tour: the heading σ of its two turns
-    /// added up, and the position σ of the distance and of the sideways error a turn error
-    /// makes.
-    #[must_use]
-    pub fn from_noise(noise: &super::tour::OdometryNoise) -> Self {
-        Self {
-            xy_base_m: 0.02,
-            xy_per_m: noise.sigma_m_per_m + 2.0 * noise.sigma_rad_per_m + noise.sigma_rad_per_rad,
-            yaw_base_rad: 0.02,
-            yaw_per_rad: 2.0 * noise.sigma_rad_per_rad,
-            yaw_per_m: 2.0 * noise.sigma_rad_per_m,
-        }
-    }
-
-    /// The prior σ of an increment.
-    #[must_use]
-    pub fn sigma(&self, increment: &Pose) -> PriorSigma {
-        let distance = increment.translation.vector.norm();
-        let turn = increment.rotation.angle().abs();
-        PriorSigma {
-            xy_m: self.xy_base_m + self.xy_per_m * distance,
-            yaw_rad: self.yaw_base_rad + self.yaw_per_rad * turn + self.yaw_per_m * distance,
-        }
-    }
-}
 
 /// Parameters of the mapping loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,15 +54,20 @@ pub struct MapperParams {
     pub matcher: MatcherParams,
     /// The odometry's uncertainty.
     pub prior: PriorModel,
-    /// The sensor's range limit: no-return beams clear the map up to here, metres.
-    pub max_range_m: f64,
+    /// The sensor's window and noise.
+    pub range: RangeModel,
     /// Whether to match scans (`false`: insert at the odometry poses).
     pub correct: bool,
-    /// Scans are matched against a map of the last this many scans only (0: the whole map).
-    /// Without loop closure, the drift of a long run leaves the map of a place visited long
-    /// ago out of line with the current poses; matching against it would pull the scan
-    /// towards the misplaced walls.
+    /// Scans are matched against a map of the last this many scans only (0: the whole map),
+    /// and [`Mapper::refine`] matches a scan against this many on either side of it. Without
+    /// loop closure, the drift of a long run leaves the map of a place visited long ago out
+    /// of line with the current poses; matching against it would pull the scan towards the
+    /// misplaced walls.
     pub match_recent_scans: usize,
+    /// Passes of [`Mapper::refine`] (0: none).
+    pub refine_passes: usize,
+    /// The longest block of scans [`Mapper::refine`] moves as one, tails aside.
+    pub refine_block_scans: usize,
 }
 
 impl Default for MapperParams {
@@ -119,9 +76,11 @@ impl Default for MapperParams {
             grid: GridParams::default(),
             matcher: MatcherParams::default(),
             prior: PriorModel::default(),
-            max_range_m: 1.5,
+            range: RangeModel::default(),
             correct: true,
             match_recent_scans: 10,
+            refine_passes: 2,
+            refine_block_scans: 6,
         }
     }
 }
@@ -134,7 +93,7 @@ pub struct Mapper {
     odometry: Vec<Pose>,
     corrected: Vec<Pose>,
     matches: Vec<Option<MatchOutcome>>,
-    recent: std::collections::VecDeque<(Pose, Vec<Beam>)>,
+    scans: Vec<(Option<Compass>, Vec<Beam>)>,
 }
 
 impl Mapper {
@@ -150,7 +109,7 @@ impl Mapper {
             odometry: Vec::new(),
             corrected: Vec::new(),
             matches: Vec::new(),
-            recent: std::collections::VecDeque::new(),
+            scans: Vec::new(),
         })
     }
 
@@ -161,57 +120,154 @@ impl Mapper {
     /// heading towards it, weighted by the two variances. The prediction is then refined by
     /// [`match_scan`] (when correcting and the map has walls near it) and the scan inserted.
     pub fn add_scan(&mut self, odometry: &Pose, compass: Option<Compass>, beams: &[Beam]) -> Pose {
-        let (predicted, sigma) = match (self.odometry.last(), self.corrected.last()) {
-            (Some(last_odometry), Some(last_corrected)) => {
-                let increment = between(last_odometry, odometry);
-                (last_corrected * increment, self.params.prior.sigma(&increment))
-            }
-            _ => (*odometry, self.params.prior.sigma(&Pose::identity())),
+        let k = self.corrected.len();
+        let prior = &self.params.prior;
+        let prediction = match (self.odometry.last(), self.corrected.last()) {
+            (Some(last_odometry), Some(last_corrected)) => prior
+                .predict(last_corrected, &between(last_odometry, odometry))
+                .with_compass(compass),
+            _ => prior.predict(odometry, &Pose::identity()),
         };
-        let (predicted, sigma) = match compass {
-            Some(c)
-                if !self.corrected.is_empty() && c.sigma_rad > 0.0 && c.heading_rad.is_finite() =>
-            {
-                let compass_yaw = yaw_from_compass_heading(c.heading_rad);
-                let (vp, vc) = (sigma.yaw_rad.powi(2), c.sigma_rad.powi(2));
-                let yaw = predicted.rotation.angle();
-                let fused = yaw + vp / (vp + vc) * wrap_angle(compass_yaw - yaw);
-                let fused_sigma = (vp * vc / (vp + vc)).sqrt();
-                let at = predicted.translation;
-                (pose(at.x, at.y, fused), PriorSigma { yaw_rad: fused_sigma, ..sigma })
-            }
-            _ => (predicted, sigma),
-        };
-        let outcome = (self.params.correct && !self.corrected.is_empty()).then(|| {
-            let points = end_points(beams, self.params.max_range_m);
-            let recent_map = self.recent_map();
-            let reference = recent_map.as_ref().unwrap_or(&self.grid);
-            match_scan(reference, &points, &predicted, sigma, &self.params.matcher)
+        let predicted = prediction.pose;
+        let outcome = (self.params.correct && k > 0).then(|| {
+            let points = end_points(beams, self.params.range.max_range_m);
+            let window = self.params.match_recent_scans;
+            let recent = (window > 0 && k > window).then(|| self.map_of(k - window..k, None));
+            let reference = recent.as_ref().unwrap_or(&self.grid);
+            match_scan(reference, &points, &predicted, &prediction.covariance, &self.params.matcher)
         });
         let corrected = outcome.map_or(predicted, |o| o.pose);
-        self.grid.insert_scan(&corrected, beams, self.params.max_range_m);
-        if self.params.match_recent_scans > 0 {
-            if self.recent.len() == self.params.match_recent_scans {
-                self.recent.pop_front();
-            }
-            self.recent.push_back((corrected, beams.to_vec()));
-        }
+        self.grid.insert_scan(&corrected, beams, &self.params.range);
+        self.scans.push((compass, beams.to_vec()));
         self.odometry.push(*odometry);
         self.corrected.push(corrected);
         self.matches.push(outcome);
         corrected
     }
 
-    /// The map of the recent scans, when matching uses one and the whole map has more.
-    fn recent_map(&self) -> Option<OccupancyGrid> {
-        if self.params.match_recent_scans == 0 || self.recent.len() >= self.corrected.len() {
-            return None;
+    /// Moves blocks of consecutive scans, each as one rigid body, to match the map of the
+    /// scans around them, [`MapperParams::refine_passes`] times; then rebuilds the map from
+    /// all scans at their new poses.
+    ///
+    /// [`Mapper::add_scan`] matches each scan once, against a map of its predecessors: the
+    /// first scans see a map of few scans, and a scan matched wrongly drags its successors
+    /// along, so that a group of scans can agree with each other and disagree with the rest.
+    /// Moving one scan at a time cannot undo that (each one agrees with its group); moving the
+    /// group can. Each pass moves, largest first, every block of
+    /// [`MapperParams::refine_block_scans`] down to one scan, and every tail (a block that
+    /// runs to the last scan). The prior of a block's move is the odometry increment into its
+    /// first scan and out of its last (each propagated to the first scan's pose through the
+    /// block's own shape), and the mean of its compass readings. The first scan stays where it
+    /// is: it defines the map's frame.
+    pub fn refine(&mut self) {
+        let n = self.corrected.len();
+        if !self.params.correct || n < 2 {
+            return;
         }
-        let mut grid = OccupancyGrid::new(self.params.grid).ok()?;
-        for (at, beams) in &self.recent {
-            grid.insert_scan(at, beams, self.params.max_range_m);
+        let longest = self.params.refine_block_scans.clamp(1, n - 1);
+        for _ in 0..self.params.refine_passes {
+            for a in 1..n {
+                self.realign_block(a, n);
+            }
+            for length in (1..=longest).rev() {
+                for a in 1..=n - length {
+                    if a + length < n {
+                        self.realign_block(a, a + length);
+                    }
+                }
+            }
         }
-        Some(grid)
+        self.grid = self.map_of(0..n, None);
+    }
+
+    /// Moves scans `a..b` as one rigid body to match the map of the scans around them (see
+    /// [`Mapper::refine`]).
+    fn realign_block(&mut self, a: usize, b: usize) {
+        let n = self.corrected.len();
+        let window =
+            if self.params.match_recent_scans == 0 { n } else { self.params.match_recent_scans };
+        let prior = &self.params.prior;
+        let start = self.corrected[a];
+        let increment = between(&self.odometry[a - 1], &self.odometry[a]);
+        let mut prediction = prior.predict(&self.corrected[a - 1], &increment);
+        if b < n {
+            // From the scan after the block back to its last scan, then along the block's
+            // shape to its first: the last scan's heading error swings the first scan round.
+            let increment = between(&self.odometry[b - 1], &self.odometry[b]);
+            let last = prior.predict_back(&self.corrected[b], &increment);
+            let shape = between(&self.corrected[b - 1], &start);
+            let first = last.pose * shape;
+            let lever = first.translation.vector - last.pose.translation.vector;
+            let jacobian = Matrix3::new(1.0, 0.0, -lever.y, 0.0, 1.0, lever.x, 0.0, 0.0, 1.0);
+            let covariance = jacobian * last.covariance.0 * jacobian.transpose();
+            prediction = prediction
+                .fuse(&Prediction { pose: first, covariance: PoseCovariance(covariance) });
+        }
+        // The block's compass readings, as one reading of its first scan's heading.
+        let mut offsets = Vec::new();
+        let mut compass_sigma = f64::INFINITY;
+        for j in a..b {
+            if let Some(compass) =
+                self.scans[j].0.filter(|c| c.sigma_rad > 0.0 && c.heading_rad.is_finite())
+            {
+                let yaw = yaw_from_compass_heading(compass.heading_rad);
+                offsets.push(wrap_angle(yaw - self.corrected[j].rotation.angle()));
+                compass_sigma = compass_sigma.min(compass.sigma_rad);
+            }
+        }
+        if !offsets.is_empty() {
+            let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
+            let reading = Compass {
+                heading_rad: compass_heading_from_yaw(start.rotation.angle() + mean),
+                sigma_rad: compass_sigma / (offsets.len() as f64).sqrt(),
+            };
+            prediction = prediction.with_compass(Some(reading));
+        }
+        let to_start = start.inverse();
+        let mut points = Vec::new();
+        for j in a..b.min(a + window) {
+            let relative = to_start * self.corrected[j];
+            points.extend(
+                end_points(&self.scans[j].1, self.params.range.max_range_m)
+                    .into_iter()
+                    .map(|p| relative * p),
+            );
+        }
+        let map = self.map_of(a.saturating_sub(window)..(b + window).min(n), Some(a..b));
+        let outcome = rematch_scan(
+            &map,
+            &points,
+            &prediction.pose,
+            &prediction.covariance,
+            &self.params.matcher,
+            Some(&start),
+        );
+        if outcome.accepted {
+            let delta = outcome.pose * to_start;
+            for pose in &mut self.corrected[a..b] {
+                *pose = delta * *pose;
+            }
+            if b == a + 1 {
+                self.matches[a] = Some(outcome);
+            }
+        }
+    }
+
+    /// The map of the scans in `range` at their corrected poses, without those in `skip`.
+    fn map_of(
+        &self,
+        range: std::ops::Range<usize>,
+        skip: Option<std::ops::Range<usize>>,
+    ) -> OccupancyGrid {
+        let mut grid = self.grid.emptied();
+        for j in range {
+            if !skip.as_ref().is_some_and(|s| s.contains(&j))
+                && let (Some(at), Some((_, beams))) = (self.corrected.get(j), self.scans.get(j))
+            {
+                grid.insert_scan(at, beams, &self.params.range);
+            }
+        }
+        grid
     }
 
     /// The map.
@@ -448,7 +504,11 @@ impl ClipWindow {
 
 /// Maps a CARMEN log from its chained odometry, scoring against its reference poses.
 ///
-/// `params.max_range_m` is replaced by the window's `max_m`.
+/// The logs' scans come from a laser scanner: `params.range` is replaced by
+/// [`RangeModel::laser`] with the window's `max_m`. The scans are matched once each, as they
+/// come ([`Mapper::add_scan`]); [`Mapper::refine`] is not run: over a log's hundreds of
+/// metres without loop closure its block moves along corridors did more harm than good
+/// (`docs/mapping.md`, "Limits").
 ///
 /// # Errors
 ///
@@ -459,7 +519,7 @@ pub fn map_carmen(
     params: MapperParams,
     source: &str,
 ) -> Result<MapRun, GridError> {
-    let params = MapperParams { max_range_m: clip.max_m, ..params };
+    let params = MapperParams { range: RangeModel::laser(clip.max_m), ..params };
     let mut mapper = Mapper::new(params)?;
     let started = Instant::now();
     for scan in scans {
@@ -471,7 +531,9 @@ pub fn map_carmen(
     Ok(MapRun { mapper, reference: Some(reference), report })
 }
 
-/// Maps a simulated tour, scoring against the true poses and the room's walls.
+/// Maps a simulated tour, scoring against the true poses and the room's walls: every stop
+/// through [`Mapper::add_scan`], then [`Mapper::refine`]. `params.range` keeps its noise model
+/// and takes the window's `max_m` as its range limit.
 ///
 /// # Errors
 ///
@@ -483,12 +545,13 @@ pub fn map_tour(
     params: MapperParams,
     source: &str,
 ) -> Result<MapRun, GridError> {
-    let params = MapperParams { max_range_m: window.max_m, ..params };
+    let params = MapperParams { range: params.range.with_max_range(window.max_m), ..params };
     let mut mapper = Mapper::new(params)?;
     let started = Instant::now();
     for stop in stops {
         mapper.add_scan(&stop.odometry, stop.compass, &stop.beams);
     }
+    mapper.refine();
     let runtime_s = started.elapsed().as_secs_f64();
     let reference: Vec<Pose> = stops.iter().map(|s| s.truth).collect();
     let report = report(&mapper, Some(&reference), Some(room), window, source, runtime_s);
