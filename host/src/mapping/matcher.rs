@@ -60,8 +60,7 @@ pub struct MatcherParams {
     pub prior_weight: f64,
     /// Fewest end points a scan needs to be matched.
     pub min_points: usize,
-    /// Lowest refined score (weighted mean field value less the penalty, 0–1) that is
-    /// accepted.
+    /// Lowest refined score (mean field value less the penalty, 0–1) that is accepted.
     pub min_score: f64,
     /// Candidates of the search that are refined.
     pub candidates: usize,

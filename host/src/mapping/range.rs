@@ -5,18 +5,23 @@
 //! fixed voltage noise `σ_V` becomes a range noise that grows as `d²`: with `V ≈ k/d`,
 //! `σ_d ≈ σ_V · d² / k`. For the GP2Y0A02YK0F (`k` ≈ 0.6 V·m from its datasheet curve,
 //! `σ_V` ≈ 30 mV) that is about 5 cm at 1 m and 11 cm at 1.5 m, against under 1 cm at 0.4 m.
-//! [`RangeModel::sigma_m`] is `σ(r) = sigma_base_m + sigma_per_m2 · r²`; the default is fitted to
-//! the simulated module's scans of the tours (`docs/mapping.md`, "Range noise").
+//! [`RangeModel::sigma_m`] is `σ(r) = sigma_base_m + sigma_per_m2 · r²`; the default is the
+//! upper envelope of what the simulated module's scans of the tours show (`docs/mapping.md`,
+//! "Range noise").
 //!
-//! The grid and the matcher use it in three ways:
+//! The grid uses it in three ways:
 //!
 //! - a reading whose σ exceeds [`RangeModel::max_hit_sigma_m`] marks no wall (it only clears
 //!   the cells well before it): near the end of its range the sensor reports walls that are
 //!   not there, at the range where its curve flattens;
 //! - a reading clears the cells along its beam only up to `r − 2σ(r)`, so that a reading that
 //!   overshoots does not erase the wall it overshot;
-//! - the matcher scores each end point with a likelihood field widened by `σ(r)` and weighs it
-//!   by `1/σ²`, so that precise near readings decide the pose.
+//! - a wall cell's position is the mean of its end points weighted by `1/σ²`, so that near
+//!   readings place it.
+//!
+//! The matcher does not weigh end points by their σ: widening each point's likelihood field by
+//! its σ and weighing it by `1/σ²` made the tours' matches worse (the near points of a scan
+//! often lie on one wall and fix one direction only; the far ones fix the other).
 
 /// The sensor's window and noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
