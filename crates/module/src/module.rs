@@ -127,31 +127,32 @@ const BURST: u8 = 3;
 /// A sensor class's scan timing, worked out by the compiler from its measuring cycle.
 #[derive(Clone, Copy)]
 struct Timing {
-    cycle_us: u32,
+    cycle_us: u16,
     /// From one reading of a scan angle to the next: the sensor's measuring cycle with the data
     /// sheets' tolerance (±25 %) and a millisecond, so that the next reading certainly comes
     /// from the next measurement.
-    gap_ms: u32,
+    gap_ms: u16,
     /// [`scan::settle_ms`].
-    settle_ms: u32,
+    settle_ms: u16,
     /// Half a cycle plus the output delay, in units of 100 µs (the continuous scan's lag).
-    lag_100us: u32,
+    lag_100us: u16,
 }
 
 /// The timing of `model`'s class: the data sheets give two measuring cycles.
 fn timing(model: u8) -> Timing {
     const fn of(model: u8) -> Timing {
         let cycle_us = scan::cycle_us(model);
+        // Every field below 2^16 (the slowest cycle is 38.3 ms).
         Timing {
-            cycle_us,
-            gap_ms: cycle_us / 800 + 1,
-            settle_ms: scan::settle_ms(model) as u32,
-            lag_100us: (cycle_us / 2 + 5000) / 100,
+            cycle_us: cycle_us as u16,
+            gap_ms: (cycle_us / 800 + 1) as u16,
+            settle_ms: scan::settle_ms(model),
+            lag_100us: ((cycle_us / 2 + 5000) / 100) as u16,
         }
     }
     const SLOW: Timing = of(emr_eeprom::sensor_model::GP2Y0A02YK0F);
     const FAST: Timing = of(emr_eeprom::sensor_model::GP2Y0A41SK0F);
-    if scan::cycle_us(model) == FAST.cycle_us { FAST } else { SLOW }
+    if scan::cycle_us(model) == u32::from(FAST.cycle_us) { FAST } else { SLOW }
 }
 
 impl AngleReadings {
@@ -360,6 +361,8 @@ fn handle<B: Board>(state: &mut State, reply: &mut Reply, raw: &[u8], board: &mu
             match refusal.reply.code {
                 ErrorCode::BadCrc => count(&mut counters.crc_errors),
                 ErrorCode::Malformed => count(&mut counters.malformed),
+                // Only an I²C write can arrive longer than a frame (the UART's decoder drops it).
+                ErrorCode::FrameTooLong => count(&mut counters.too_long),
                 _ => count(&mut counters.frames_ok),
             }
             reply.refuse(counters, refusal);
@@ -696,7 +699,7 @@ impl State {
         sensor: SensorId,
     ) -> Result<Distance, ErrorReply> {
         let (raw, noisy) = self.raw_reading_with(board, sensor, sensors::READ_SAMPLES)?;
-        if self.counters.faulty_sensors & (1 << (sensor.number() - 1)) != 0 {
+        if self.check_rails(board, sensor.number(), raw) {
             return Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
         }
         let mut quality = Quality(0).with(Quality::NOISY, noisy);
@@ -807,8 +810,12 @@ impl State {
                     .with_commit(bank, copy)
             }
         };
+        // Bit n − 1 is input n: shifted out one at a time (a shift by n is a loop on the AVR).
+        let mut remaining = inputs;
         for input in 1..SENSOR_COUNT + 1 {
-            if inputs & (1 << (input - 1)) == 0 {
+            let wanted = remaining & 1 != 0;
+            remaining >>= 1;
+            if !wanted {
                 continue;
             }
             if adc_kind_of(input) != header.adc_kind {
@@ -1077,14 +1084,14 @@ impl State {
         // Continuous mode: one segment per measuring cycle, and a run-up so that the head passes
         // the first angle at that rate.
         let timing = timing(model);
-        let cycle_us = timing.cycle_us;
+        let cycle_us = u32::from(timing.cycle_us);
         let sweep_sps = u32::try_from(segment).unwrap_or(1).saturating_mul(1_000_000) / cycle_us;
         let estimate_ms = match config.mode {
             emr_proto::ScanMode::StepAndMeasure => {
                 let move_ms = u32::try_from(segment).unwrap_or(0) * 1000
                     / u32::from(ramp.start_rate_sps.max(1));
-                let gaps = u32::from(config.samples.clamp(1, 15) - 1) * timing.gap_ms;
-                u32::from(points) * (timing.settle_ms + move_ms + gaps)
+                let gaps = u32::from(config.samples.clamp(1, 15) - 1) * u32::from(timing.gap_ms);
+                u32::from(points) * (u32::from(timing.settle_ms) + move_ms + gaps)
             }
             emr_proto::ScanMode::Continuous => u32::from(points) * cycle_us / 1000 + 200,
         };
@@ -1135,7 +1142,7 @@ impl State {
         let config = self.scan.taken_with;
         let standing = !board.with_axis(MotorId::One, |a| a.is_moving());
         let timing = timing(self.head_model());
-        let settled = |now: u32| now.wrapping_add(timing.settle_ms);
+        let settled = |now: u32| now.wrapping_add(u32::from(timing.settle_ms));
         let head_faulty = self.counters.faulty_sensors & 1 != 0;
         let acquiring = !matches!(self.scan.phase, Phase::Idle | Phase::Returning);
         if acquiring && (board.with_axis(MotorId::One, |a| a.faulted()) || head_faulty) {
@@ -1175,8 +1182,10 @@ impl State {
                     angle.sum += raw;
                     angle.noisy |= noisy;
                     if angle.taken < config.samples.clamp(1, 15) {
-                        return self.scan.phase =
-                            Phase::Settling { index, until_ms: now.wrapping_add(timing.gap_ms) };
+                        return self.scan.phase = Phase::Settling {
+                            index,
+                            until_ms: now.wrapping_add(u32::from(timing.gap_ms)),
+                        };
                     }
                 }
                 let taken = u16::from(angle.taken.max(1));
@@ -1192,13 +1201,14 @@ impl State {
                 }
             }
             Phase::Sweeping { index, base_ms } => {
-                let cycle_us = timing.cycle_us;
+                let cycle_us = u32::from(timing.cycle_us);
                 let (position, rate) =
                     board.with_axis(MotorId::One, |a| (a.position_steps(), a.rate_sps()));
                 // A reading is the last measurement's: its middle was half a cycle plus the
                 // output delay ago (docs/scanning.md), and the head turned on meanwhile. At most
                 // 65,535 steps/s times 30 ms: the product fits u32.
-                let lag_steps = i32::try_from(rate * timing.lag_100us / 10_000).unwrap_or(0);
+                let lag_steps =
+                    i32::try_from(rate * u32::from(timing.lag_100us) / 10_000).unwrap_or(0);
                 let base_ms = if index == 0 {
                     // The first sample when the measurement behind it was centred on the first
                     // angle; the following ones one measuring cycle apart.
