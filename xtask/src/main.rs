@@ -81,6 +81,13 @@ struct Build {
 }
 
 impl Build {
+    /// The flash it may use. A phase-drive build runs the seed's own board (bridges on the
+    /// MCU's pins, an ISP header, no Arduino bootloader): the chip less 256 B, as on the
+    /// ATmega32; the other builds have their MCU's budget.
+    fn flash_budget(&self) -> u32 {
+        if self.phase_drive { self.target.flash_size - 256 } else { self.target.flash_budget }
+    }
+
     /// The name of its files: `emr-firmware-<mcu>[-phase-drive]`.
     fn name(&self) -> String {
         let suffix = if self.phase_drive { "-phase-drive" } else { "" };
@@ -318,7 +325,7 @@ fn build_firmware(toolchain: &Toolchain, build: &Build) -> Result<()> {
         "| {} | {} / {} B budget ({:.1} % of the {} KiB chip) | {} / {} B budget | {} B |",
         build.name(),
         flash,
-        t.flash_budget,
+        build.flash_budget(),
         100.0 * f64::from(flash) / f64::from(t.flash_size),
         t.flash_size / 1024,
         sram,
@@ -337,8 +344,13 @@ fn build_firmware(toolchain: &Toolchain, build: &Build) -> Result<()> {
         );
     }
     println!("firmware: {} and {}", rel(&elf), rel(&hex));
-    if flash > t.flash_budget {
-        bail!("{}: flash {} B exceeds the budget of {} B", build.name(), flash, t.flash_budget);
+    if flash > build.flash_budget() {
+        bail!(
+            "{}: flash {} B exceeds the budget of {} B",
+            build.name(),
+            flash,
+            build.flash_budget()
+        );
     }
     if sram > t.sram_budget {
         bail!("{}: static SRAM {} B exceeds the budget of {} B", build.name(), sram, t.sram_budget);
