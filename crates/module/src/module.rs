@@ -1451,8 +1451,10 @@ impl State {
             .ok_or(ErrorReply::bad_argument(0))?;
         if let Some(value) = value {
             let valid = match key {
-                // Seed Table 8: 0x00–0x07 and 0x78–0x7F are reserved addresses.
-                option_key::I2C_ADDRESS => (0x08..=0x77).contains(&value),
+                // The firmware's slave address is fixed at 0x2A in this version (docs/firmware.md).
+                option_key::I2C_ADDRESS => {
+                    return Err(ErrorReply::new(ErrorCode::NotImplemented, 0));
+                }
                 option_key::DRIVE_POLL_MS => value != 0,
                 _ => true,
             };

@@ -223,18 +223,17 @@ fn options_should_read_set_check_and_refuse_saving() {
     };
     assert_eq!(option(OptionCommand::Get { key: option_key::I2C_ADDRESS }), Ok((1, 0x2A)));
     assert_eq!(option(OptionCommand::Get { key: option_key::MOTOR_IDLE_OFF_MS }), Ok((3, 1000)));
+    // The slave address is fixed in this version: setting it is refused, and it stays.
     assert_eq!(
         option(OptionCommand::Set { key: option_key::I2C_ADDRESS, value: 0x31 }),
-        Ok((1, 0x31))
+        Err(ErrorReply::new(ErrorCode::NotImplemented, 0))
     );
-    assert_eq!(option(OptionCommand::Get { key: option_key::I2C_ADDRESS }), Ok((1, 0x31)));
-    for reserved in [0x00, 0x07, 0x78, 0x7F, 0x100] {
-        assert_eq!(
-            option(OptionCommand::Set { key: option_key::I2C_ADDRESS, value: reserved }),
-            Err(ErrorReply::bad_argument(1)),
-            "{reserved:#x}"
-        );
-    }
+    assert_eq!(option(OptionCommand::Get { key: option_key::I2C_ADDRESS }), Ok((1, 0x2A)));
+    assert_eq!(
+        option(OptionCommand::Set { key: option_key::MOTOR_IDLE_OFF_MS, value: 250 }),
+        Ok((3, 250))
+    );
+    assert_eq!(option(OptionCommand::Get { key: option_key::MOTOR_IDLE_OFF_MS }), Ok((3, 250)));
     assert_eq!(
         option(OptionCommand::Set { key: option_key::DRIVE_POLL_MS, value: 0 }),
         Err(ErrorReply::bad_argument(1))
