@@ -19,9 +19,9 @@ fn status_sim_should_print_the_firmware_version_and_state() {
     assert_eq!(json["protocol_version"], emr_proto::PROTOCOL_VERSION);
     assert_eq!(json["reset_cause"], serde_json::json!(["power-on"]));
 
-    let output = emr(&["status", "--sim", "--backend", "bare", "--mcu", "atmega16"]);
+    let output = emr(&["status", "--sim", "--backend", "bare", "--mcu", "atmega32"]);
     let text = String::from_utf8(output.stdout).unwrap();
-    assert!(text.contains("firmware 0.1.0 on atmega16"), "{text}");
+    assert!(text.contains("firmware 0.1.0 on atmega32"), "{text}");
     assert!(text.contains("state    ready"), "{text}");
 }
 
