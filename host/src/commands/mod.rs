@@ -82,7 +82,8 @@ pub struct SimArgs {
     /// What runs the simulated module.
     #[arg(long, value_enum, default_value = "native")]
     backend: SimBackend,
-    /// MCU of the firmware of `--backend bare`: atmega328p, atmega16 or atmega32.
+    /// MCU of the firmware of `--backend bare`: atmega328p or atmega32 (the ATmega16 is too
+    /// small for the module).
     #[arg(long, default_value = "atmega328p")]
     mcu: String,
     /// Firmware ELF (default: the one `cargo xtask firmware` builds).
