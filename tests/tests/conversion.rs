@@ -34,23 +34,16 @@ fn firmware_should_convert_every_code_exactly_as_the_host() {
     for code in 0..=1023u16 {
         sim.avr.set_analog_mv(0, millivolts_for_code(code));
         let frame = sim.request(Request::Distance(SensorId::HEAD));
-        // A code at a rail (about 20 mV or 4.9 V) is a broken cable or a shorted output: the
-        // input is refused as faulty until `f` has cleared it (protocol §4.4).
-        if !(5..1000).contains(&code) {
-            let refusal = ResponseFrame::parse(&frame).unwrap().outcome;
-            let sensor = emr_proto::FaultSource::Sensor as u8;
-            assert_eq!(
-                refusal,
-                Err(emr_proto::ErrorReply::new(emr_proto::ErrorCode::HardwareFault, sensor)),
-                "code {code}"
-            );
-            sim.request(Request::Faults);
-            continue;
-        }
         let Ok(Response::Distance(distance)) = ResponseFrame::parse(&frame).unwrap().outcome else {
             panic!("code {code}: {frame:?}")
         };
         assert_eq!(distance.raw, code, "the ADC reads the code the test set");
+        // A code at a rail (about 20 mV or 4.9 V) is a broken cable or a shorted output: no
+        // distance, flagged faulty (protocol §4.4), until `f` clears the input.
+        if !(5..1000).contains(&code) {
+            assert!(distance.quality.contains(Quality::FAULTY), "code {code}: {distance:?}");
+            sim.request(Request::Faults);
+        }
         let firmware = if distance.quality.contains(Quality::OUT_OF_RANGE) {
             Output::OutOfRange
         } else {

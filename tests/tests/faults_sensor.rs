@@ -18,9 +18,6 @@ use emr_tests::{
     status_in,
 };
 
-const SENSOR_FAULT: ErrorReply =
-    ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8);
-
 fn sensor(n: u8) -> SensorId {
     SensorId::new(n).unwrap()
 }
@@ -42,7 +39,9 @@ fn rail_should_be_latched(board: &mut BoardSim, input: u8, millivolts: u32, labe
     let healthy = board.distance(sensor(input)).unwrap_or_else(|e| panic!("{label}: {e:?}"));
     assert!(!healthy.quality.contains(Quality::FAULTY), "{label}: {healthy:?}");
     board.sim.model_mut().force_input_mv(input, Some(millivolts));
-    assert_eq!(board.distance(sensor(input)), Err(SENSOR_FAULT), "{label}: refused");
+    let flagged = board.distance(sensor(input)).unwrap();
+    assert!(flagged.quality.contains(Quality::FAULTY | Quality::OUT_OF_RANGE), "{label}: flagged");
+    assert_eq!(flagged.distance_mm, 0, "{label}: no distance");
     assert_eq!(board.sim.model().decoder_address(), 0, "{label}: its supply is off");
     // The raw reading stays available for diagnosis.
     let raw = match board.outcome(Request::Adc(sensor(input))).unwrap().response() {
@@ -55,7 +54,8 @@ fn rail_should_be_latched(board: &mut BoardSim, input: u8, millivolts: u32, labe
     assert!(report.flags.contains(FaultFlags::SENSOR), "{label}: {report:?}");
     assert_eq!(report.faulty_sensors, 1 << (input - 1), "{label}: {report:?}");
     // `f` cleared it; the next reading finds it again while the fault lasts.
-    assert_eq!(board.distance(sensor(input)), Err(SENSOR_FAULT), "{label}: found again");
+    let again = board.distance(sensor(input)).unwrap();
+    assert!(again.quality.contains(Quality::FAULTY), "{label}: found again");
     // Repaired: after `f`, readings are good again.
     board.sim.model_mut().force_input_mv(input, None);
     assert_eq!(board.faults().faulty_sensors, 1 << (input - 1), "{label}");

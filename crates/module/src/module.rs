@@ -699,8 +699,13 @@ impl State {
         sensor: SensorId,
     ) -> Result<Distance, ErrorReply> {
         let (raw, noisy) = self.raw_reading_with(board, sensor, sensors::READ_SAMPLES)?;
+        // A faulty input gives no distance: the reading, flagged (protocol §4.4).
         if self.check_rails(board, sensor.number(), raw) {
-            return Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
+            return Ok(Distance {
+                distance_mm: 0,
+                raw,
+                quality: Quality::FAULTY.with(Quality::OUT_OF_RANGE, true),
+            });
         }
         let mut quality = Quality(0).with(Quality::NOISY, noisy);
         let output = match self.converter(board, sensor) {

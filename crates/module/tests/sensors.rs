@@ -228,18 +228,21 @@ fn a_sensor_reading_at_a_rail_should_be_switched_off_and_reported() {
     // Input 1 has a network: 0 V there is a broken cable. Input 2 has none: 0 V is no sensor.
     bench.board.adc[0] = Some(3);
     bench.board.adc[1] = Some(0);
-    let fault = Err(ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Sensor as u8));
-    assert_eq!(bench.distance(1).map(|d| d.raw), fault);
+    let faulty = |d: Result<emr_proto::Distance, ErrorReply>| {
+        let d = d.unwrap();
+        d.quality.contains(Quality::FAULTY) && d.quality.contains(Quality::OUT_OF_RANGE)
+    };
+    assert!(faulty(bench.distance(1)));
     assert_eq!(bench.board.power_line, None, "its supply is off");
     assert!(bench.distance(2).is_ok());
     let report = faults(&mut bench);
     assert!(report.flags.contains(FaultFlags::SENSOR), "{report:?}");
     assert_eq!(report.faulty_sensors, 0b1);
     // Still faulty after `f` when the reading stays there; a good reading after `f` is used.
-    assert_eq!(bench.distance(1).map(|d| d.raw), fault);
+    assert!(faulty(bench.distance(1)));
     faults(&mut bench);
     bench.board.adc[0] = Some(1015);
-    assert_eq!(bench.distance(1).map(|d| d.raw), fault, "shorted to the supply");
+    assert!(faulty(bench.distance(1)), "shorted to the supply");
     faults(&mut bench);
     bench.board.adc[0] = Some(400);
     assert_eq!(bench.distance(1).unwrap().raw, 400);
