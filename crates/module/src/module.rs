@@ -139,7 +139,7 @@ struct Timing {
 }
 
 /// The timing of `model`'s class: the data sheets give two measuring cycles.
-fn timing(model: u8) -> Timing {
+fn timing(model: u8) -> &'static Timing {
     const fn of(model: u8) -> Timing {
         let cycle_us = scan::cycle_us(model);
         // Every field below 2^16 (the slowest cycle is 38.3 ms).
@@ -152,7 +152,7 @@ fn timing(model: u8) -> Timing {
     }
     const SLOW: Timing = of(emr_eeprom::sensor_model::GP2Y0A02YK0F);
     const FAST: Timing = of(emr_eeprom::sensor_model::GP2Y0A41SK0F);
-    if scan::cycle_us(model) == u32::from(FAST.cycle_us) { FAST } else { SLOW }
+    if scan::cycle_us(model) == u32::from(FAST.cycle_us) { &FAST } else { &SLOW }
 }
 
 impl AngleReadings {
