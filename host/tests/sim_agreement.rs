@@ -317,7 +317,10 @@ fn board_state(sim: &SimModule) -> String {
     let steppers: Vec<_> = (0..2)
         .map(|m| {
             let s = model.stepper(m).unwrap();
-            (s.field_half_steps, s.rotor_half_steps, s.enabled, s.half_step, s.synchronous)
+            // The rotor to a thousandth of a half-step: its motion after the last step follows
+            // that step's time, which the backends' latencies shift by microseconds.
+            let rotor = format!("{:.3}", s.rotor_half_steps);
+            (s.field_half_steps, rotor, s.enabled, s.half_step, s.synchronous)
         })
         .collect();
     format!("decoder {} steppers {steppers:?}", model.decoder_address())
@@ -360,6 +363,15 @@ fn run_case(seed: u64, commands: usize, second: &Backend) -> Result<Option<Outco
             hex(&native_ready),
             hex(&avr_ready)
         ));
+    }
+    // The idle switch-off (option 3) homes and disables a standing motor on its own a second
+    // after it stopped, at a time that follows each backend's own latencies: the cases turn it
+    // off, as they keep clear of the sensors' output changes.
+    let idle_off =
+        raw_request(255, Request::Option(emr_proto::OptionCommand::Set { key: 3, value: 0 }));
+    let (native, avr) = pair.exchange(&idle_off);
+    if native.is_none() || native.map(normalise) != avr.map(normalise) {
+        return Err("`o 3 0` answered differently".into());
     }
     let mut budget = Budget { sweeps: 1, resets: 1 };
     let mut history: Vec<String> = Vec::new();
@@ -425,6 +437,11 @@ fn run_case(seed: u64, commands: usize, second: &Backend) -> Result<Option<Outco
                     hex(&n),
                     hex(&a)
                 ));
+            }
+            // The restart brought option 3's default back.
+            let (n, a) = pair.exchange(&idle_off);
+            if n.is_none() || n.map(normalise) != a.map(normalise) {
+                return Err("`o 3 0` after `z` answered differently".into());
             }
         }
         // Let a move finish, and the head sensor measure twice after it.
