@@ -75,6 +75,8 @@ fn firmware_should_refuse_a_damaged_image_and_say_why() {
     assert_eq!(status.slots.get(0), SlotState::BadCrc);
     assert_eq!(status.slots.get(1), SlotState::BadCrc);
     assert_eq!(status.slots.get(2), SlotState::Empty);
+    // A sensor that reads mid-range (at 0 V it would be a broken cable, protocol §4.4).
+    sim.avr.set_analog_mv(0, 1500);
     let frame = sim.request(Request::Distance(SensorId::HEAD));
     let Ok(Response::Distance(distance)) = ResponseFrame::parse(&frame).unwrap().outcome else {
         panic!()
