@@ -758,9 +758,9 @@ impl DemoOutcome {
     }
 }
 
-/// The names of a sample's quality flags joined by `|`.
+/// The names of a sample's quality flags, as the CLI's JSON and `ranges.csv` spell them.
 #[must_use]
-pub fn quality_text(quality: Quality) -> String {
+pub fn quality_names(quality: Quality) -> Vec<&'static str> {
     [
         (Quality::OUT_OF_RANGE, "out-of-range"),
         (Quality::NOISY, "noisy"),
@@ -771,6 +771,11 @@ pub fn quality_text(quality: Quality) -> String {
     .into_iter()
     .filter(|(flag, _)| quality.contains(*flag))
     .map(|(_, name)| name)
-    .collect::<Vec<_>>()
-    .join("|")
+    .collect()
+}
+
+/// The names of a sample's quality flags joined by `|`.
+#[must_use]
+pub fn quality_text(quality: Quality) -> String {
+    quality_names(quality).join("|")
 }

@@ -141,15 +141,20 @@ fn reads_before_the_answer_should_get_not_ready() {
     assert_eq!(sim.avr.i2c_violations(), 0);
 }
 
-#[test]
-fn own_eeprom_traffic_should_work_while_the_robot_polls() {
-    let model = SensorModel::Gp2y0a02yk0f;
+/// The firmware booted with a network for `model` on input 1; the network and the EEPROM.
+fn booted_with_network(model: SensorModel) -> (Sim, emr_host::trainer::TrainedNetwork, Vec<u8>) {
     let set = TrainingSet::new(&model, AdcKind::Avr10Bit5V);
     let network =
         train(NetKind::Scalar, &set, model.spec().id, &TrainOptions::default()).unwrap().network;
     let image = network.image().unwrap();
     let eeprom = build_eeprom(&[BankAssignment { image, inputs: vec![1] }], None).unwrap();
-    let (mut sim, _) = Sim::boot_with_eeprom(Mcu::Atmega328p, eeprom.clone());
+    let (sim, _) = Sim::boot_with_eeprom(Mcu::Atmega328p, eeprom.clone());
+    (sim, network, eeprom)
+}
+
+#[test]
+fn own_eeprom_traffic_should_work_while_the_robot_polls() {
+    let (mut sim, network, eeprom) = booted_with_network(SensorModel::Gp2y0a02yk0f);
 
     // An EEPROM read over I²C: the module is master of its EEPROM while the robot polls it.
     let frame =
@@ -191,13 +196,7 @@ fn own_eeprom_traffic_should_work_while_the_robot_polls() {
 
 #[test]
 fn module_should_yield_the_bus_to_the_robot_and_retry() {
-    let model = SensorModel::Gp2y0a21yk0f;
-    let set = TrainingSet::new(&model, AdcKind::Avr10Bit5V);
-    let network =
-        train(NetKind::Scalar, &set, model.spec().id, &TrainOptions::default()).unwrap().network;
-    let image = network.image().unwrap();
-    let eeprom = build_eeprom(&[BankAssignment { image, inputs: vec![1] }], None).unwrap();
-    let (mut sim, _) = Sim::boot_with_eeprom(Mcu::Atmega328p, eeprom.clone());
+    let (mut sim, network, eeprom) = booted_with_network(SensorModel::Gp2y0a21yk0f);
     let code = 500;
     sim.avr.set_analog_mv(0, millivolts_for_code(code));
     assert_eq!(

@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use emr_host::client::{self, LocalGrid, LocalScan};
+use emr_host::demo::quality_names;
 use emr_host::diagnosis::{Diagnosis, diagnose};
 use emr_proto::{
     GridKind, MotorCommand, MotorFlags, MotorId, MotorStatus, Quality, ResetCause, ScanConfig,
@@ -122,20 +123,6 @@ pub fn adc(args: &ReadArgs) -> Result<()> {
     }
     outln!("input {}: {raw}", args.input);
     Ok(())
-}
-
-fn quality_names(quality: Quality) -> Vec<&'static str> {
-    [
-        (Quality::OUT_OF_RANGE, "out-of-range"),
-        (Quality::NOISY, "noisy"),
-        (Quality::NO_IMAGE, "no-image"),
-        (Quality::WARMED_UP, "warmed-up"),
-        (Quality::FAULTY, "faulty"),
-    ]
-    .into_iter()
-    .filter(|(flag, _)| quality.contains(*flag))
-    .map(|(_, name)| name)
-    .collect()
 }
 
 /// `emr distance N`.
