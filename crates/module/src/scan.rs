@@ -141,12 +141,14 @@ pub enum Phase {
     /// Turning to the first angle (step mode) or to the run-up point (continuous mode).
     ToStart,
     /// Step mode, at the first angle: timing the sensor's measuring cycle from the changes of
-    /// its output: `cycles` starts seen so far, the last at `start_ms`, the last change at
-    /// `change_ms` (both counted from the sensor's power-on, [`Scan::on_ms`]).
+    /// its output: the last cycle start at `start_ms` (0: none yet), the last change at
+    /// `change_ms` (both counted from the sensor's power-on, [`Scan::on_ms`]), and `run`
+    /// plausible cycles in a row up to the last start, their span summed in
+    /// [`Scan::cycle_qms`].
     Timing {
-        /// Cycle starts counted.
-        cycles: u8,
-        /// When the last cycle started, ms after the power-on.
+        /// Plausible cycles in a row up to the last start.
+        run: u8,
+        /// When the last cycle started, ms after the power-on (0: no start yet).
         start_ms: u16,
         /// When the output last changed, ms after the power-on.
         change_ms: u16,
@@ -212,9 +214,10 @@ pub struct Scan {
     pub low_rail_readings: u8,
     /// When the head sensor was switched on at the current angle, ms.
     pub on_ms: u32,
-    /// The head sensor's measuring cycle as timed at the first angle, ms (0: not known, the
-    /// readings then wait for the data sheet's longest cycle).
-    pub cycle_ms: u8,
+    /// The head sensor's measuring cycle as timed at the first angle, in quarter milliseconds,
+    /// never shorter than the cycle (0: not known, the readings then wait for the data sheet's
+    /// longest cycle).
+    pub cycle_qms: u8,
     /// The last code seen while timing the cycle.
     last_code: u16,
     #[cfg_attr(not(feature = "continuous"), allow(dead_code))]
@@ -238,7 +241,7 @@ impl Scan {
         angle: AngleReadings::NONE,
         low_rail_readings: 0,
         on_ms: 0,
-        cycle_ms: 0,
+        cycle_qms: 0,
         last_code: 0,
         centre_steps: 0,
     };
@@ -256,7 +259,7 @@ impl Scan {
         angle: AngleReadings::NONE,
         low_rail_readings: 0,
         on_ms: 0,
-        cycle_ms: 0,
+        cycle_qms: 0,
         last_code: 0,
         centre_steps: 0,
     };
@@ -353,8 +356,9 @@ const OUTPUT_DELAY_TICKS: u16 = (OUTPUT_DELAY_MS * 1000 / US_PER_TICK) as u16;
 const US_PER_TICK: u32 = 1_000_000 / motion::TIMER_HZ;
 const _: () = assert!(1_000_000 % motion::TIMER_HZ == 0);
 
-/// A reading of measurement `j` comes this long after the end of its cycle (the output delay
-/// and 3 ms for the cycle's timing, good to a millisecond per cycle for three cycles).
+/// A reading of measurement `j` comes this long after the end of its cycle as timed: the output
+/// delay, and 3 ms for the clock's whole milliseconds at the power-on and at the reading and for
+/// the cycle's multiple rounded down to them (the timed cycle itself is never short).
 const READ_AFTER_MS: u32 = OUTPUT_DELAY_MS + 3;
 
 /// A change of the head sensor's output by this many codes (≈ 15 mV) while the cycle is timed:
@@ -368,7 +372,8 @@ const CLUSTER_MS: u32 = OUTPUT_DELAY_MS + 3;
 /// No code seen yet while timing the cycle.
 const NO_CODE: u16 = u16::MAX;
 
-/// Cycle starts to time before the cycle is known.
+/// Plausible measuring cycles in a row that time the cycle: four, so that their span in ms is
+/// their mean in quarter milliseconds.
 const TIMED_CYCLES: u8 = 4;
 
 /// A sensor class's scan timing, worked out by the compiler from its measuring cycle.
@@ -520,7 +525,7 @@ impl State {
         self.scan.stored = 0;
         self.scan.angle = AngleReadings::NONE;
         self.scan.low_rail_readings = 0;
-        self.scan.cycle_ms = 0;
+        self.scan.cycle_qms = 0;
         self.counters.scan_end = ScanEnd::Complete;
         self.counters.scan_end_sample = 0;
         self.scan.available = false;
@@ -579,15 +584,22 @@ impl State {
         Phase::Measuring { index, moving: false }
     }
 
+    /// `n` timed measuring cycles, whole ms (rounded down).
+    #[inline(never)]
+    fn cycles_ms(&self, n: u8) -> u16 {
+        // At most 16 cycles of at most 50 ms.
+        (u16::from(n) * u16::from(self.scan.cycle_qms)) >> 2
+    }
+
     /// When reading `taken` of the current point is due, ms after the sensor's power-on: the
     /// end of measurement `taken`'s cycle and the output delay (the cycle timed at the first
     /// angle), or without a timed cycle one longest cycle after the warm-up per reading.
     fn reading_due(&self, taken: u8) -> u16 {
         let timing = timing(self.head_model());
         // At most 15 readings of at most 49 ms after a warm-up of at most 60 ms: far below 2^16.
-        match self.scan.cycle_ms {
+        match self.scan.cycle_qms {
             0 => timing.warm_up_ms + u16::from(taken) * timing.gap_ms,
-            cycle => (u16::from(taken) + 1) * u16::from(cycle) + READ_AFTER_MS as u16,
+            _ => self.cycles_ms(taken + 1) + READ_AFTER_MS as u16,
         }
     }
 
@@ -630,12 +642,10 @@ impl State {
                 } else {
                     self.arrive(board, 0);
                     self.scan.last_code = NO_CODE;
-                    Phase::Timing { cycles: 0, start_ms: 0, change_ms: 0 }
+                    Phase::Timing { run: 0, start_ms: 0, change_ms: 0 }
                 }
             }
-            Phase::Timing { cycles, start_ms, change_ms } => {
-                return self.time_cycle(board, since_on, cycles, start_ms, change_ms);
-            }
+            Phase::Timing { .. } => return self.time_cycle(board, since_on),
             Phase::Moving { index } if standing => self.arrive(board, index),
             Phase::Moving { .. } => return,
             Phase::Measuring { index, moving } => {
@@ -656,8 +666,8 @@ impl State {
                         }
                     }
                     // Once the last measurement has sampled the standing head, it turns on.
-                    let sampled = u16::from(samples - 1) * u16::from(self.scan.cycle_ms) + 3;
-                    if !moving && self.scan.cycle_ms != 0 && next < points && since_on >= sampled {
+                    let sampled = self.cycles_ms(samples - 1) + 3;
+                    if !moving && self.scan.cycle_qms != 0 && next < points && since_on >= sampled {
                         self.turn_head_to_point(board, next);
                         return self.scan.phase = Phase::Measuring { index, moving: true };
                     }
@@ -748,50 +758,56 @@ impl State {
 
     /// Times the head sensor's measuring cycle at the first angle: after its warm-up, every
     /// change of its output by [`CHANGE_CODES`] that comes more than [`CLUSTER_MS`] after the
-    /// previous one starts a cycle (the LED pulse's spike, else the new result); the shortest
-    /// interval between [`TIMED_CYCLES`] such starts is the cycle, if it lies within the data
-    /// sheets' range. An output that does not change (nothing within reach) leaves it unknown.
-    /// Then point 0 is measured, from a new power-on.
-    fn time_cycle<B: Board>(
-        &mut self,
-        board: &mut B,
-        now: u16,
-        cycles: u8,
-        start_ms: u16,
-        change_ms: u16,
-    ) {
+    /// previous one starts a cycle (the LED pulse's spike, else the new result). An interval
+    /// between two starts within the data sheets' range is a plausible cycle; the first
+    /// [`TIMED_CYCLES`] plausible cycles in a row give the cycle (their span in ms is their mean
+    /// in quarter milliseconds), the span taken 2 ms longer: each start is seen up to a
+    /// millisecond late in whole milliseconds, so the timed cycle is never shorter than the
+    /// sensor's and at most 0.9 ms longer, and even a point's fifteenth reading falls after its
+    /// measurement's result and before the next cycle's spike (docs/scanning.md). An output that
+    /// does not change (nothing within reach) leaves the cycle unknown. Then point 0 is
+    /// measured, from a new power-on.
+    fn time_cycle<B: Board>(&mut self, board: &mut B, now: u16) {
+        let Phase::Timing { mut run, mut start_ms, mut change_ms } = self.scan.phase else {
+            return;
+        };
         let timing = timing(self.head_model());
         if now < timing.warm_up_ms {
             return;
         }
         let code = sensors::sample(board, SensorId::HEAD.number()).unwrap_or(0);
         let (low, high) = timing.cycle_range_ms;
-        let (mut cycles, mut start_ms, mut change_ms) = (cycles, start_ms, change_ms);
         if self.scan.last_code == NO_CODE {
             // The first look after the warm-up: the code to compare with.
             self.scan.last_code = code;
         } else if code.abs_diff(self.scan.last_code) >= CHANGE_CODES {
             self.scan.last_code = code;
-            if cycles == 0 || now.wrapping_sub(change_ms) > CLUSTER_MS as u16 {
+            if start_ms == 0 || now.wrapping_sub(change_ms) > CLUSTER_MS as u16 {
                 // A cycle starts: the first change after a quiet spell.
                 let interval = u8::try_from(now.wrapping_sub(start_ms)).unwrap_or(u8::MAX);
-                if cycles > 0
-                    && (low..=high).contains(&interval)
-                    && (self.scan.cycle_ms == 0 || interval < self.scan.cycle_ms)
-                {
-                    self.scan.cycle_ms = interval;
+                if start_ms != 0 && (low..=high).contains(&interval) {
+                    run += 1;
+                    // At most TIMED_CYCLES · 49 + 2 ms in all: a byte.
+                    self.scan.cycle_qms = self.scan.cycle_qms.wrapping_add(interval);
+                } else {
+                    // A start was missed (or this is the first): a new run from here, its span
+                    // taken 2 ms longer.
+                    run = 0;
+                    self.scan.cycle_qms = 2;
                 }
-                cycles += 1;
                 start_ms = now;
             }
             change_ms = now;
         }
-        let give_up = timing.warm_up_ms + u16::from(TIMED_CYCLES + 1) * u16::from(high);
-        self.scan.phase = if cycles >= TIMED_CYCLES || now >= give_up {
+        let give_up = timing.warm_up_ms + u16::from(TIMED_CYCLES + 3) * u16::from(high);
+        self.scan.phase = if run >= TIMED_CYCLES || now >= give_up {
+            if run < TIMED_CYCLES {
+                self.scan.cycle_qms = 0;
+            }
             // From a new power-on: its first measurement samples the standing head.
             self.arrive(board, 0)
         } else {
-            Phase::Timing { cycles, start_ms, change_ms }
+            Phase::Timing { run, start_ms, change_ms }
         };
     }
 

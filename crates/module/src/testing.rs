@@ -22,6 +22,10 @@ use crate::motion::{Axis, StepOut};
 use crate::motors::DriverLines;
 use emr_proto::{DriveMode, MotorId};
 
+/// A scripted converter: the reading of input `input` (`None`: no ADC channel) from the clock
+/// (µs) and when the powered supply line was switched on (µs; `None`: none is).
+pub type AdcScript = fn(input: u8, now_us: u64, powered_us: Option<u64>) -> Option<u16>;
+
 /// A serial link made of two queues.
 #[derive(Debug, Default, Clone)]
 pub struct QueueLink {
@@ -160,11 +164,12 @@ pub struct TestBoard {
     pending: [Option<(u64, StepOut)>; 2],
     /// The 10-bit reading of inputs 1 … 8 (`None`: no ADC channel).
     pub adc: [Option<u16>; 8],
-    /// When set, the reading of input n at a time (ms) instead of `adc` (a sensor whose output
-    /// changes).
-    pub adc_script: Option<fn(input: u8, now_ms: u32) -> Option<u16>>,
+    /// When set, the reading of each input instead of `adc` (a sensor whose output changes).
+    pub adc_script: Option<AdcScript>,
     /// The powered supply line.
     pub power_line: Option<u8>,
+    /// When the powered supply line was switched on, µs.
+    powered_us: Option<u64>,
     /// Every supply switch, with the time it happened.
     pub power_log: Vec<(u32, Option<u8>)>,
     /// The two motors' axes.
@@ -203,6 +208,7 @@ impl TestBoard {
             adc: [Some(512); 8],
             adc_script: None,
             power_line: None,
+            powered_us: None,
             power_log: Vec::new(),
             axes: [Axis::NEW, Axis::NEW],
             steps: [Vec::new(), Vec::new()],
@@ -284,12 +290,15 @@ impl System for TestBoard {
 impl Sensors for TestBoard {
     fn read_adc(&mut self, input: u8) -> Option<u16> {
         if let Some(script) = self.adc_script {
-            return script(input, self.now_ms);
+            return script(input, self.now_us(), self.powered_us);
         }
         self.adc.get(usize::from(input).checked_sub(1)?).copied().flatten()
     }
 
     fn select_power(&mut self, line: Option<u8>) {
+        if line != self.power_line {
+            self.powered_us = line.map(|_| self.now_us());
+        }
         self.power_line = line;
         self.power_log.push((self.now_ms, line));
     }

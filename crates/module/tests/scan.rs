@@ -266,8 +266,8 @@ fn a_head_sensor_at_a_rail_should_abort_the_scan_and_bring_the_head_back() {
 
 /// Code 400 (200 mm) most of the time, and the low rail for one measurement in three: a head
 /// that sees nothing within reach at some angles reads like this.
-fn now_and_then_at_the_rail(input: u8, now_ms: u32) -> Option<u16> {
-    (input <= 8).then_some(if (now_ms / 40) % 3 == 0 { 2 } else { 400 })
+fn now_and_then_at_the_rail(input: u8, now_us: u64, _: Option<u64>) -> Option<u16> {
+    (input <= 8).then_some(if (now_us / 40_000) % 3 == 0 { 2 } else { 400 })
 }
 
 #[test]
@@ -312,4 +312,109 @@ fn a_latched_head_should_refuse_the_scan_and_the_host_should_stop_one() {
         bench.ask(Request::Ranges { first: 0 }),
         Err(ErrorReply::new(ErrorCode::NoData, ScanEnd::STOPPED))
     );
+}
+
+/// A head sensor timed as the data sheets allow: `cycle_us` and `delay_us` of the current case.
+/// Measurement `j` starts `j` cycles after the power-on with the LED pulse's spike (1 ms,
+/// +40 codes) and its result shows from the end of its cycle plus the output delay until the
+/// next result.
+struct SensorTiming {
+    cycle_us: u64,
+    delay_us: u64,
+}
+
+thread_local! {
+    static TIMING: std::cell::Cell<(u64, u64)> = const { std::cell::Cell::new((38_300, 5_000)) };
+    /// The head's conversions: (µs, µs since the power-on).
+    static CONVERSIONS: std::cell::RefCell<Vec<(u64, u64)>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl SensorTiming {
+    /// The measurement whose result the output shows `age_us` after the power-on (`None`
+    /// before the first result) and whether a spike is on it.
+    fn at(&self, age_us: u64) -> (Option<u64>, bool) {
+        let shown = (age_us >= self.cycle_us + self.delay_us)
+            .then(|| (age_us - self.delay_us) / self.cycle_us - 1);
+        (shown, age_us % self.cycle_us < 1_000)
+    }
+
+    fn current() -> Self {
+        let (cycle_us, delay_us) = TIMING.get();
+        Self { cycle_us, delay_us }
+    }
+}
+
+fn timed_head(input: u8, now_us: u64, powered_us: Option<u64>) -> Option<u16> {
+    if input != 1 {
+        return (input <= 8).then_some(512);
+    }
+    let Some(on) = powered_us else { return Some(0) };
+    let age = now_us - on;
+    CONVERSIONS.with(|c| c.borrow_mut().push((now_us, age)));
+    let (shown, spike) = SensorTiming::current().at(age);
+    // Before the first result the output holds a level of its own; results alternate by a few
+    // codes (noise), so that the module sees the results change as well as the spikes.
+    let level = shown.map_or(300, |j| 400 + 4 * (j % 2) as u16);
+    Some(level + if spike { 40 } else { 0 })
+}
+
+#[test]
+fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spikes() {
+    // The data sheets' cycle of 38.3 ± 9.6 ms, output delays up to 5 ms, and as many readings
+    // per point as a configuration takes.
+    for (cycle_us, delay_us) in [(38_300, 5_000), (28_700, 5_000), (47_900, 1_000), (41_730, 3_200)]
+    {
+        for samples in [1, 3, 8, 15] {
+            TIMING.set((cycle_us, delay_us));
+            CONVERSIONS.with(|c| c.borrow_mut().clear());
+            let mut bench = scan_bench();
+            bench.board.adc_script = Some(timed_head);
+            let config = ScanConfig {
+                range_cdeg: 900,
+                samples,
+                ..emr_module::scan::DEFAULT_CONFIG
+            };
+            bench.ask(Request::SetScanConfig(config)).unwrap();
+            let started = run_scan(&mut bench);
+            let case = format!("cycle {cycle_us} µs, delay {delay_us} µs, {samples} readings");
+            assert_eq!(bench.status().scan_end, ScanEnd::Complete, "{case}");
+            let conversions = CONVERSIONS.with(|c| c.borrow().clone());
+            // One power-on to time the cycle at the first angle, then one per point.
+            let mut sessions: Vec<Vec<(u64, u64)>> = Vec::new();
+            for &(now, age) in &conversions {
+                match sessions.last_mut() {
+                    Some(session) if session.last().is_some_and(|&(_, a)| a <= age) => {
+                        session.push((now, age));
+                    }
+                    _ => sessions.push(vec![(now, age)]),
+                }
+            }
+            assert_eq!(sessions.len(), usize::from(started.points) + 1, "{case}");
+            let timing = SensorTiming::current();
+            for (point, session) in sessions[1..].iter().enumerate() {
+                // A burst: conversions less than 2 ms apart.
+                let mut bursts: Vec<Vec<u64>> = Vec::new();
+                for &(_, age) in session {
+                    match bursts.last_mut() {
+                        Some(burst) if age - burst.last().unwrap() < 2_000 => burst.push(age),
+                        _ => bursts.push(vec![age]),
+                    }
+                }
+                assert_eq!(bursts.len(), usize::from(samples), "{case}, point {point}");
+                for (k, burst) in bursts.iter().enumerate() {
+                    for &age in burst {
+                        let (shown, spike) = timing.at(age);
+                        assert_eq!(
+                            shown,
+                            Some(k as u64),
+                            "{case}, point {point}: reading {k} at {age} µs shows another \
+                             measurement"
+                        );
+                        assert!(!spike, "{case}, point {point}: reading {k} at {age} µs in a spike");
+                    }
+                }
+            }
+        }
+    }
 }

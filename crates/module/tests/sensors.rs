@@ -238,7 +238,8 @@ fn a_sensor_reading_at_a_rail_should_be_switched_off_and_reported() {
 /// Until this time (ms) input 1 reads at the low rail, then 200 mm.
 static RAIL_UNTIL_MS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
 
-fn at_the_rail_until(input: u8, now_ms: u32) -> Option<u16> {
+fn at_the_rail_until(input: u8, now_us: u64, _: Option<u64>) -> Option<u16> {
+    let now_ms = u32::try_from(now_us / 1000).unwrap();
     let until = RAIL_UNTIL_MS.load(std::sync::atomic::Ordering::Relaxed);
     (input <= 8).then_some(if input == 1 && now_ms < until { 2 } else { 400 })
 }
