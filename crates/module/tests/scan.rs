@@ -370,11 +370,8 @@ fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spi
             CONVERSIONS.with(|c| c.borrow_mut().clear());
             let mut bench = scan_bench();
             bench.board.adc_script = Some(timed_head);
-            let config = ScanConfig {
-                range_cdeg: 900,
-                samples,
-                ..emr_module::scan::DEFAULT_CONFIG
-            };
+            let config =
+                ScanConfig { range_cdeg: 900, samples, ..emr_module::scan::DEFAULT_CONFIG };
             bench.ask(Request::SetScanConfig(config)).unwrap();
             let started = run_scan(&mut bench);
             let case = format!("cycle {cycle_us} µs, delay {delay_us} µs, {samples} readings");
@@ -411,7 +408,10 @@ fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spi
                             "{case}, point {point}: reading {k} at {age} µs shows another \
                              measurement"
                         );
-                        assert!(!spike, "{case}, point {point}: reading {k} at {age} µs in a spike");
+                        assert!(
+                            !spike,
+                            "{case}, point {point}: reading {k} at {age} µs in a spike"
+                        );
                     }
                 }
             }
