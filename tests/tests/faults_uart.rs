@@ -113,9 +113,28 @@ fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
             if board.status().state != ModuleState::Scanning {
                 break;
             }
+            // After the last sample the module stores the map in one go, holding the link
+            // meanwhile (MAP_STORING_MS): a burst beyond the 48-byte receive ring would be cut
+            // (an overrun, counted). A round lasts longer than a point, so from two points
+            // before the end the oversized frame is left out.
+            let config = short_scan();
+            let end_cdeg = i32::from(config.start_cdeg) + i32::from(config.range_cdeg);
+            let near_end_deg = f64::from(end_cdeg - 2 * i32::from(config.step_cdeg)) / 100.0;
+            let near_end = board.sim.head_angle_deg() > near_end_deg;
             for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
+                if near_end && bytes.len() > 48 {
+                    continue;
+                }
                 sent.extend_from_slice(&bytes);
-                board.send_bytes(&bytes);
+                // A module writing a sample to the EEPROM holds its loop for a page write
+                // (about 5 ms, 58 bytes on the wire): the oversized frame goes in pieces that
+                // the receive ring holds even then (docs/protocol.md §1.4).
+                for piece in bytes.chunks(32) {
+                    board.send_bytes(piece);
+                    if bytes.len() > 48 {
+                        board.run_ms(6);
+                    }
+                }
                 if let Some(code) = answer {
                     // At the latest once the map is stored, should it come meanwhile.
                     let frame = board.response_to(0x70 + rounds, MAP_STORING_MS);
