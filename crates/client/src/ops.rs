@@ -125,19 +125,6 @@ impl<T: Transport> Iterator for Scans<'_, T> {
     }
 }
 
-/// A sample's range from the head's axis as the module's local map takes it: the sensor's range
-/// plus its face's offset `offset_mm`, or [`emr_localmap::Sample::NO_RETURN_MM`] for a sample
-/// without a return.
-#[must_use]
-pub fn axis_range_mm(sample: &RangeSample, offset_mm: u8) -> u16 {
-    let none = emr_localmap::Sample::NO_RETURN_MM;
-    if sample.quality.contains(emr_proto::Quality::OUT_OF_RANGE) || sample.range_mm == none {
-        none
-    } else {
-        sample.range_mm.saturating_add(u16::from(offset_mm))
-    }
-}
-
 /// A local map as the module sends it (protocol §3.8, §4.8).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LocalGrid {
@@ -197,7 +184,7 @@ impl LocalGrid {
         let mut grid = emr_localmap::TernaryGrid::try_new(rasteriser, vec![0u8; len])
             .map_err(|e| mismatch(format!("{e:?}")))?;
         for sample in samples {
-            grid.insert(sample.angle_cdeg, axis_range_mm(sample, offset_mm));
+            grid.insert(sample.angle_cdeg, sample.axis_range_mm(u16::from(offset_mm)));
         }
         Ok(Self {
             kind: GridKind::Ternary,

@@ -315,14 +315,8 @@ impl<E: EepromRead> Iterator for StoredSamples<'_, E> {
         }
         self.next += 1;
         let sample = RangeSample::from_bytes(bytes);
-        let range_mm = if sample.quality.contains(Quality::OUT_OF_RANGE)
-            || sample.range_mm == Sample::NO_RETURN_MM
-        {
-            Sample::NO_RETURN_MM
-        } else {
-            // Beyond the map's reach when it passes the sensor's maximum range (not drawn).
-            sample.range_mm.saturating_add(self.offset_mm)
-        };
+        // Beyond the map's reach when it passes the sensor's maximum range (not drawn).
+        let range_mm = sample.axis_range_mm(self.offset_mm);
         Some(Sample { angle_cdeg: sample.angle_cdeg, range_mm })
     }
 }

@@ -537,6 +537,19 @@ impl RangeSample {
         let r = self.range_mm.to_le_bytes();
         [a[0], a[1], r[0], r[1], self.quality.0]
     }
+
+    /// The range from the turntable's axis, as the module's local map takes it (option 7,
+    /// [protocol §3.11](../../../docs/protocol.md#311-options-o)): the range plus the sensor
+    /// face's offset `offset_mm` from the axis, or 0 (no return) for a sample out of range or
+    /// without a return.
+    #[must_use]
+    pub const fn axis_range_mm(&self, offset_mm: u16) -> u16 {
+        if self.quality.contains(Quality::OUT_OF_RANGE) || self.range_mm == 0 {
+            0
+        } else {
+            self.range_mm.saturating_add(offset_mm)
+        }
+    }
 }
 
 /// A chunk of the last scan's samples ([protocol §4.7](../../../docs/protocol.md#47-ranges-r)).

@@ -106,3 +106,20 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    /// The axis range: the sensor's range plus the face's offset, saturating; none (0) for a
+    /// sample without a return, whatever its range field holds.
+    #[test]
+    fn axis_range_should_add_the_offset_to_returns_only(
+        angle in any::<i16>(), range in any::<u16>(), quality in any::<u8>(), offset in any::<u16>()
+    ) {
+        let sample = emr_proto::RangeSample { angle_cdeg: angle, range_mm: range, quality: emr_proto::Quality(quality) };
+        let axis = sample.axis_range_mm(offset);
+        if quality & emr_proto::Quality::OUT_OF_RANGE.0 != 0 || range == 0 {
+            prop_assert_eq!(axis, 0);
+        } else {
+            prop_assert_eq!(u32::from(axis), (u32::from(range) + u32::from(offset)).min(65_535));
+        }
+    }
+}
