@@ -151,3 +151,10 @@ pub trait Board: System + Sensors + Motors {
     /// The sine table.
     fn sine(&self) -> Self::Sine;
 }
+
+/// Whether the millisecond clock `now_ms` has reached `deadline_ms` (wrapping: a deadline up to
+/// 24 days ahead is in the future).
+#[inline(never)] // A 32-bit subtraction and comparison: one copy for its callers.
+pub(crate) const fn reached(now_ms: u32, deadline_ms: u32) -> bool {
+    now_ms.wrapping_sub(deadline_ms) < u32::MAX / 2
+}

@@ -7,9 +7,10 @@ use emr_proto::request::{COMMIT_CHANGE_MODEL, SENSOR_COUNT};
 use emr_proto::{ErrorCode, ErrorReply, FaultSource, SensorId, SlotState, SlotStates, StatusFlags};
 
 use crate::board::Board;
+use crate::board::reached;
 use crate::convert::{Converter, ImageFault, adc_kind_of};
 use crate::eeprom::{Eeprom, EepromError};
-use crate::module::{Answer, State, UNLOCK_MS, reached};
+use crate::module::{Answer, State};
 
 /// Network banks in the EEPROM.
 const BANKS: usize = emr_eeprom::layout::BANK_COUNT as usize;
@@ -80,6 +81,9 @@ pub(crate) fn eeprom_fault(error: &EepromError) -> ErrorReply {
     };
     ErrorReply::new(ErrorCode::HardwareFault, source as u8)
 }
+
+/// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
+pub const UNLOCK_MS: u32 = 10_000;
 
 impl State {
     /// Reads the directory, checks every committed image, and sets the slot states.

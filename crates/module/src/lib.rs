@@ -42,10 +42,12 @@ pub mod options;
 pub mod scan;
 pub mod sensors;
 mod startup;
+mod status;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use module::{EEPROM_ADDRESS, Identity, Module, Transport};
+pub use module::{EEPROM_ADDRESS, Module, Transport};
+pub use status::Identity;
 
 /// Parses a decimal version component at compile time (`"12"` → 12); non-digits end it.
 #[must_use]

@@ -1,51 +1,27 @@
 //! The command loop: frames in, exactly one response out for each request, and the module's
 //! state. The work behind each request lives in its subsystem's file: [`crate::sensors`]
 //! (readings, power), [`crate::images`] (network images, EEPROM access), [`crate::motors`],
-//! [`crate::scan`], [`crate::options`], [`crate::startup`].
+//! [`crate::scan`], [`crate::options`], [`crate::startup`], `status.rs` (the identity and the
+//! status).
 
 use emr_proto::cobs::{self, Decoded};
 use emr_proto::frame::{EVENT_SEQ, write_uart_frame};
 use emr_proto::request::opcode;
 use emr_proto::{
-    ErrorCode, ErrorReply, FaultReport, MAX_FRAME_LEN, MAX_PAYLOAD, Mcu, ModuleState, MotorCommand,
-    MotorId, PROTOCOL_VERSION, Refusal, Request, RequestFrame, ResetCause, ScanEnd, SlotStates,
-    Status, StatusFlags, status_field,
+    ErrorCode, ErrorReply, FaultReport, MAX_FRAME_LEN, MAX_PAYLOAD, ModuleState, MotorCommand,
+    MotorId, Refusal, Request, RequestFrame, ResetCause, ScanEnd, SlotStates, StatusFlags,
 };
 
 use crate::board::{Board, SerialLink};
-use crate::images::Images;
+use crate::images::{Images, UNLOCK_MS};
 use crate::motors::MotorState;
 use crate::options::Options;
 use crate::scan::Scan;
 use crate::sensors::Supply;
-
-/// How long `u` keeps EEPROM writes unlocked after the last write (protocol §3.12).
-pub const UNLOCK_MS: u32 = 10_000;
+use crate::status::Identity;
 
 /// The 7-bit I²C address of the 24C256 EEPROM (A0–A2 tied low).
 pub const EEPROM_ADDRESS: u8 = crate::eeprom::ADDRESS;
-
-/// What the firmware says of itself in the status.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Identity {
-    /// The MCU it was built for.
-    pub mcu: Mcu,
-    /// Its version: major, minor, patch.
-    pub firmware_version: [u8; 3],
-}
-
-impl Identity {
-    /// No identity yet (MCU byte 0, version 0.0.0): [`Module::new`] of it is all zero bytes, so
-    /// a `static` of it costs no program memory on the AVR. Set the real one with
-    /// [`Module::set_identity`] before [`Module::start`].
-    pub const UNKNOWN: Self = Self { mcu: Mcu::Unknown(0), firmware_version: [0; 3] };
-
-    /// The status bytes: the version, then the MCU's wire byte (protocol §4.3 bytes 1–4).
-    const fn to_bytes(self) -> [u8; 4] {
-        let [major, minor, patch] = self.firmware_version;
-        [major, minor, patch, self.mcu.to_byte()]
-    }
-}
 
 /// The transport a frame came on: each keeps its own retransmission state (protocol §2.2), so a
 /// request on one is never taken for a repetition of the other's.
@@ -121,13 +97,6 @@ pub(crate) struct State {
     pub map_chunk: [u8; 32],
 }
 
-/// Whether the millisecond clock `now_ms` has reached `deadline_ms` (wrapping: a deadline up to
-/// 24 days ahead is in the future).
-#[inline(never)] // A 32-bit subtraction and comparison: one copy for its callers.
-pub(crate) const fn reached(now_ms: u32, deadline_ms: u32) -> bool {
-    now_ms.wrapping_sub(deadline_ms) < u32::MAX / 2
-}
-
 /// Sends a raw frame over the link as a UART frame (one copy of the COBS encoder for the
 /// module's three senders).
 #[inline(never)]
@@ -177,18 +146,7 @@ impl Module {
                 reset_cause: ResetCause(0),
                 flags: StatusFlags(0),
                 started_ms: 0,
-                counters: FaultReport {
-                    flags: emr_proto::FaultFlags(0),
-                    faulty_sensors: 0,
-                    frames_ok: 0,
-                    crc_errors: 0,
-                    malformed: 0,
-                    too_long: 0,
-                    rx_overruns: 0,
-                    last_error: [0; 2],
-                    scan_end: ScanEnd::Complete,
-                    scan_end_sample: 0,
-                },
+                counters: FaultReport::CLEAR,
                 restart_pending: false,
                 images: Images::NONE,
                 supply: Supply::new(),
@@ -360,18 +318,6 @@ fn build_error(reply: &mut Reply, counters: &mut FaultReport, seq: u8, op: u8, e
     reply.len = emr_proto::frame::emit_error(&mut reply.buffer, seq, op, error).unwrap_or(0);
 }
 
-/// The requests a running scan does not refuse as busy (protocol §3.1).
-fn allowed_while_scanning(request: &Request<'_>) -> bool {
-    matches!(
-        request,
-        Request::Status
-            | Request::Faults
-            | Request::Power(emr_proto::PowerCommand::Query)
-            | Request::Motor(_, MotorCommand::Stop | MotorCommand::Query)
-            | Request::GetScanConfig
-    )
-}
-
 impl State {
     /// One request: the subsystem that answers it writes its payload into `payload`.
     fn execute<B: Board>(
@@ -381,7 +327,7 @@ impl State {
         payload: &mut [u8; MAX_PAYLOAD],
     ) -> Answer {
         self.expire_unlock(board.now_ms());
-        if self.scan.running() && !allowed_while_scanning(&request) {
+        if self.scan.running() && !crate::scan::allowed_while_scanning(&request) {
             return Err(ErrorReply::new(ErrorCode::Busy, opcode::SCAN));
         }
         match request {
@@ -445,54 +391,9 @@ impl State {
             Request::Option(command) => self.option(board, command, payload),
         }
     }
-
-    /// The status (protocol §4.3) into `payload`, in place at the positions of
-    /// [`emr_proto::status_field`] (building a [`Status`] first would cost the AVR its copy);
-    /// returns its length.
-    #[inline(never)]
-    pub(crate) fn status<B: Board>(&self, board: &mut B, payload: &mut [u8; MAX_PAYLOAD]) -> usize {
-        use status_field as f;
-        let moving = board.with_axis(MotorId::One, |a| a.is_moving())
-            || board.with_axis(MotorId::Two, |a| a.is_moving());
-        let state = match self.state {
-            ModuleState::Ready if self.scan.running() => ModuleState::Scanning,
-            ModuleState::Ready if moving => ModuleState::Moving,
-            other => other,
-        };
-        let available = self.scan.available;
-        let uptime_ms = board.now_ms().wrapping_sub(self.started_ms);
-        let points = if available { self.scan.stored } else { 0 };
-        // Byte by byte at constant positions: the AVR stores each at its address.
-        let [v0, v1, v2, mcu] = self.identity;
-        let [u0, u1, u2, u3] = uptime_ms.to_le_bytes();
-        let [p0, p1] = points.to_le_bytes();
-        let [t0, t1, t2, t3] = self.scan.last_ms.to_le_bytes();
-        let [s0, s1] = self.counters.scan_end_sample.to_le_bytes();
-        payload[f::PROTOCOL_VERSION] = PROTOCOL_VERSION;
-        [payload[1], payload[2], payload[3], payload[f::MCU]] = [v0, v1, v2, mcu];
-        payload[f::STATE] = state.to_byte();
-        payload[f::RESET_CAUSE] = self.reset_cause.0;
-        payload[f::FLAGS] = self.flags.with(StatusFlags::SCAN_AVAILABLE, available).0;
-        [payload[8], payload[9], payload[10], payload[11]] = [u0, u1, u2, u3];
-        payload[f::LAST_ERROR] = self.counters.last_error[0];
-        payload[f::SLOTS].copy_from_slice(&self.images.slots.0);
-        [payload[29], payload[30]] = [p0, p1];
-        [payload[31], payload[32], payload[33], payload[34]] = [t0, t1, t2, t3];
-        payload[f::SCAN_END] = self.counters.scan_end.to_byte();
-        [payload[36], payload[37]] = [s0, s1];
-        Status::LEN
-    }
 }
 
 // The payload area holds exactly the 64 bytes of 32 values.
 const _: () = assert!(emr_proto::InputValues::LEN == MAX_PAYLOAD);
-// The status fits the payload.
-const _: () = assert!(Status::LEN <= MAX_PAYLOAD);
-// The byte positions written one by one in `State::status`.
-const _: () = {
-    use status_field as f;
-    assert!(f::FIRMWARE_VERSION.start == 1 && f::MCU == 4 && f::UPTIME_MS.start == 8);
-    assert!(f::SCAN_POINTS.start == 29 && f::SCAN_MS.start == 31 && f::SCAN_END_SAMPLE.start == 36);
-};
 // The slot states are 16 bytes, as the status field.
 const _: () = assert!(core::mem::size_of::<SlotStates>() == 16);

@@ -37,11 +37,11 @@ use emr_proto::{
 };
 
 use crate::board::Board;
+#[cfg(feature = "continuous")]
+use crate::board::reached;
 use crate::eeprom::Eeprom;
 use crate::images::eeprom_fault;
 use crate::module::State;
-#[cfg(feature = "continuous")]
-use crate::module::reached;
 use crate::motion::{self, Axis};
 use crate::motors::{head_half_step, head_steps};
 use crate::sensors;
@@ -319,6 +319,21 @@ impl<E: EepromRead> Iterator for StoredSamples<'_, E> {
         let range_mm = sample.axis_range_mm(self.offset_mm);
         Some(Sample { angle_cdeg: sample.angle_cdeg, range_mm })
     }
+}
+
+/// The requests a running scan does not refuse as busy (protocol §3.1).
+pub(crate) fn allowed_while_scanning(request: &emr_proto::Request<'_>) -> bool {
+    matches!(
+        request,
+        emr_proto::Request::Status
+            | emr_proto::Request::Faults
+            | emr_proto::Request::Power(emr_proto::PowerCommand::Query)
+            | emr_proto::Request::Motor(
+                _,
+                emr_proto::MotorCommand::Stop | emr_proto::MotorCommand::Query
+            )
+            | emr_proto::Request::GetScanConfig
+    )
 }
 
 /// The largest distance a sensor model measures, mm: the far end of its rated range (the 20–150

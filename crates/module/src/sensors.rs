@@ -12,9 +12,9 @@ use emr_proto::{
     PowerStatus, Quality, SensorId, SlotState,
 };
 
-use crate::board::Board;
+use crate::board::{Board, reached};
 use crate::convert::warm_up_ms;
-use crate::module::{State, reached};
+use crate::module::State;
 use crate::scan::gap_ms;
 
 /// Readings in a row, each of its own measurement, at the low rail that latch an input faulty

@@ -356,6 +356,21 @@ impl FaultReport {
     /// Wire length.
     pub const LEN: usize = 20;
 
+    /// Nothing latched, every counter zero, the last scan complete: a module's report at
+    /// start-up (the [`Default`], usable in a `const`).
+    pub const CLEAR: Self = Self {
+        flags: FaultFlags(0),
+        faulty_sensors: 0,
+        frames_ok: 0,
+        crc_errors: 0,
+        malformed: 0,
+        too_long: 0,
+        rx_overruns: 0,
+        last_error: [0; 2],
+        scan_end: ScanEnd::Complete,
+        scan_end_sample: 0,
+    };
+
     fn parse(reader: &mut Reader<'_>) -> Result<Self, ErrorReply> {
         Ok(Self {
             flags: FaultFlags(reader.u8()?),
