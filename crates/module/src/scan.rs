@@ -474,7 +474,6 @@ impl State {
     }
 
     /// `e`: starts a scan with the configuration in force (protocol §3.4).
-    #[inline(never)]
     pub(crate) fn start_scan<B: Board>(
         &mut self,
         board: &mut B,

@@ -228,7 +228,6 @@ impl State {
     ///
     /// A latched input's supply is switched off and the fault reported (`f`: `SENSOR`,
     /// `faulty_sensors`); `b n` answers it as faulty until `f` has cleared it.
-    #[inline(never)]
     fn check_rails<B: Board>(&mut self, board: &mut B, input: u8, raw: u16, readings: u8) -> bool {
         let index = usize::from(input - 1);
         if self.images.slot_state(index) == SlotState::Empty {
