@@ -55,3 +55,22 @@ impl<T> Shared<T> {
         self.0.get()
     }
 }
+
+impl<T, const N: usize> Shared<[T; N]> {
+    /// Runs `f` on element `index % N` with the interrupts off: [`Shared::with`] for one
+    /// element, whose address is worked out in one routine for all callers.
+    #[inline(always)]
+    pub fn with_element<R>(&self, index: usize, f: impl FnOnce(&mut T) -> R) -> R {
+        let saved = chip::interrupts_off();
+        // SAFETY: the interrupts are off, and the reference does not leave `f`.
+        let result = f(unsafe { &mut *self.element_ptr(index) });
+        chip::interrupts_restore(saved);
+        result
+    }
+
+    /// A pointer to element `index % N` (see [`Shared::as_ptr`] for its use).
+    #[inline(never)]
+    pub fn element_ptr(&self, index: usize) -> *mut T {
+        self.0.get().cast::<T>().wrapping_add(index % N)
+    }
+}

@@ -71,7 +71,7 @@ pub fn init() -> AxisLock {
 /// Runs `f` on motor `index` (0 or 1; any other index is taken as 1) with the interrupts off.
 #[inline(always)]
 fn with_motor<R>(index: usize, f: impl FnOnce(&mut Motor) -> R) -> R {
-    MOTORS.with(|motors| f(&mut motors[index & 1]))
+    MOTORS.with_element(index, f)
 }
 
 /// Called by motor `index`'s compare interrupt: a translator's STEP line has just risen at the
@@ -129,7 +129,7 @@ pub fn with_idle_axis<R>(
     // SAFETY: the axis is idle (see above) and `lock` is borrowed mutably for this call, so no
     // other reference to this element is alive; the element is reached without a reference to
     // the other one.
-    let motor = unsafe { &mut *MOTORS.as_ptr().cast::<Motor>().add(index & 1) };
+    let motor = unsafe { &mut *MOTORS.element_ptr(index) };
     Some(f(&mut motor.axis))
 }
 

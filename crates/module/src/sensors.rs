@@ -82,6 +82,7 @@ impl Supply {
 
     /// Milliseconds with a sensor powered, up to `now_ms`.
     #[must_use]
+    #[inline(never)] // 32-bit arithmetic: one copy for its callers.
     pub const fn on_ms(&self, now_ms: u32) -> u32 {
         match self.line {
             Some(_) => self.on_ms.wrapping_add(now_ms.wrapping_sub(self.since_ms)),
