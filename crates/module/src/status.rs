@@ -18,9 +18,9 @@ pub struct Identity {
 }
 
 impl Identity {
-    /// No identity yet (MCU byte 0, version 0.0.0): [`Module::new`] of it is all zero bytes, so
+    /// No identity yet (MCU byte 0, version 0.0.0): [`Module::new`](crate::Module::new) of it is all zero bytes, so
     /// a `static` of it costs no program memory on the AVR. Set the real one with
-    /// [`Module::set_identity`] before [`Module::start`].
+    /// [`Module::set_identity`](crate::Module::set_identity) before [`Module::start`](crate::Module::start).
     pub const UNKNOWN: Self = Self { mcu: Mcu::Unknown(0), firmware_version: [0; 3] };
 
     /// The status bytes: the version, then the MCU's wire byte (protocol §4.3 bytes 1–4).
