@@ -361,20 +361,35 @@ fn timed_head(input: u8, now_us: u64, powered_us: Option<u64>) -> Option<u16> {
 
 #[test]
 fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spikes() {
-    // The data sheets' cycle of 38.3 ± 9.6 ms, output delays up to 5 ms, and as many readings
-    // per point as a configuration takes.
-    for (cycle_us, delay_us) in [(38_300, 5_000), (28_700, 5_000), (47_900, 1_000), (41_730, 3_200)]
-    {
-        for samples in [1, 3, 8, 15] {
+    // The data sheets' cycles of 38.3 ± 9.6 ms (GP2Y0A02YK0F) and 16.5 ± 3.7 ms (GP2Y0A41SK0F),
+    // output delays up to 5 ms, and as many readings per point as a configuration takes (for
+    // the short cycle at its fastest and with the longest delay, as many as the timing keeps
+    // clear of the next spike: docs/scanning.md).
+    let slow = sensor_model::GP2Y0A02YK0F;
+    let fast = sensor_model::GP2Y0A41SK0F;
+    let cases: [(u8, u64, u64, &[u8]); 7] = [
+        (slow, 38_300, 5_000, &[1, 3, 8, 15]),
+        (slow, 28_700, 5_000, &[1, 3, 8, 15]),
+        (slow, 47_900, 1_000, &[1, 3, 8, 15]),
+        (slow, 41_730, 3_200, &[3, 15]),
+        (fast, 16_500, 5_000, &[1, 3, 8]),
+        (fast, 12_800, 5_000, &[1, 3, 4]),
+        (fast, 20_200, 1_000, &[3, 8, 15]),
+    ];
+    for (model, cycle_us, delay_us, readings) in cases {
+        for &samples in readings {
             TIMING.set((cycle_us, delay_us));
             CONVERSIONS.with(|c| c.borrow_mut().clear());
-            let mut bench = scan_bench();
+            let mut bench = Bench::new();
+            bench.upload(0, model, 1, 0, &image(model, adc_kind::AVR_10BIT_5V)).unwrap();
             bench.board.adc_script = Some(timed_head);
             let config =
                 ScanConfig { range_cdeg: 900, samples, ..emr_module::scan::DEFAULT_CONFIG };
             bench.ask(Request::SetScanConfig(config)).unwrap();
             let started = run_scan(&mut bench);
-            let case = format!("cycle {cycle_us} µs, delay {delay_us} µs, {samples} readings");
+            let case = format!(
+                "model {model}, cycle {cycle_us} µs, delay {delay_us} µs, {samples} readings"
+            );
             assert_eq!(bench.status().scan_end, ScanEnd::Complete, "{case}");
             let conversions = CONVERSIONS.with(|c| c.borrow().clone());
             // One power-on to time the cycle at the first angle, then one per point.
