@@ -123,3 +123,12 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_clear_fault_report_should_be_the_default_and_all_zero_bytes() {
+    assert_eq!(emr_proto::FaultReport::CLEAR, emr_proto::FaultReport::default());
+    let mut bytes = [0xAAu8; emr_proto::FaultReport::LEN];
+    emr_proto::FaultReport::CLEAR.emit(&mut bytes).unwrap();
+    // Every counter and flag zero, and the scan end "complete" is byte 0 too.
+    assert!(bytes.iter().all(|&b| b == 0), "{bytes:?}");
+}
