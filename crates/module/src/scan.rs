@@ -144,7 +144,7 @@ pub enum Phase {
     /// its output: the last cycle start at `start_ms` (0: none yet), the last change at
     /// `change_ms` (both counted from the sensor's power-on, [`Scan::on_ms`]), and `run`
     /// plausible cycles in a row up to the last start, their span summed in
-    /// [`Scan::cycle_x16`].
+    /// [`Scan::cycle_qms`].
     Timing {
         /// Plausible cycles in a row up to the last start.
         run: u8,
@@ -214,10 +214,10 @@ pub struct Scan {
     pub low_rail_readings: u8,
     /// When the head sensor was switched on at the current angle, ms.
     pub on_ms: u32,
-    /// The head sensor's measuring cycle as timed at the first angle, in sixteenths of a
-    /// millisecond, never shorter than the cycle (0: not known, the readings then wait for the
-    /// data sheet's longest cycle). While the cycle is timed: the timed cycles' span, ms.
-    pub cycle_x16: u16,
+    /// The head sensor's measuring cycle as timed at the first angle, in quarter milliseconds,
+    /// never shorter than the cycle (0: not known, the readings then wait for the data sheet's
+    /// longest cycle).
+    pub cycle_qms: u8,
     /// The last code seen while timing the cycle.
     last_code: u16,
     #[cfg_attr(not(feature = "continuous"), allow(dead_code))]
@@ -241,7 +241,7 @@ impl Scan {
         angle: AngleReadings::NONE,
         low_rail_readings: 0,
         on_ms: 0,
-        cycle_x16: 0,
+        cycle_qms: 0,
         last_code: 0,
         centre_steps: 0,
     };
@@ -259,7 +259,7 @@ impl Scan {
         angle: AngleReadings::NONE,
         low_rail_readings: 0,
         on_ms: 0,
-        cycle_x16: 0,
+        cycle_qms: 0,
         last_code: 0,
         centre_steps: 0,
     };
@@ -383,9 +383,9 @@ const CLUSTER_MS: u32 = OUTPUT_DELAY_MS + 1;
 /// No code seen yet while timing the cycle.
 const NO_CODE: u16 = u16::MAX;
 
-/// Plausible measuring cycles in a row that time the cycle: eight, so that twice their span in
-/// ms is their mean in sixteenths of a millisecond.
-const TIMED_CYCLES: u8 = 8;
+/// Plausible measuring cycles in a row that time the cycle: four, so that their span in ms is
+/// their mean in quarter milliseconds.
+const TIMED_CYCLES: u8 = 4;
 
 /// A sensor class's scan timing, worked out by the compiler from its measuring cycle.
 #[derive(Clone, Copy)]
@@ -535,7 +535,7 @@ impl State {
         self.scan.stored = 0;
         self.scan.angle = AngleReadings::NONE;
         self.scan.low_rail_readings = 0;
-        self.scan.cycle_x16 = 0;
+        self.scan.cycle_qms = 0;
         self.counters.scan_end = ScanEnd::Complete;
         self.counters.scan_end_sample = 0;
         self.scan.available = false;
@@ -597,8 +597,8 @@ impl State {
     /// `n` timed measuring cycles, whole ms (rounded down).
     #[inline(never)]
     fn cycles_ms(&self, n: u8) -> u16 {
-        // At most 16 cycles of at most 50 ms: 16 · 50 · 16 < 2^16.
-        (u16::from(n) * self.scan.cycle_x16) >> 4
+        // At most 16 cycles of at most 50 ms.
+        (u16::from(n) * u16::from(self.scan.cycle_qms)) >> 2
     }
 
     /// When reading `taken` of the current point is due, ms after the sensor's power-on: the
@@ -607,7 +607,7 @@ impl State {
     fn reading_due(&self, taken: u8) -> u16 {
         let timing = timing(self.head_model());
         // At most 15 readings of at most 49 ms after a warm-up of at most 60 ms: far below 2^16.
-        match self.scan.cycle_x16 {
+        match self.scan.cycle_qms {
             0 => timing.warm_up_ms + u16::from(taken) * timing.gap_ms,
             _ => self.cycles_ms(taken + 1) + READ_AFTER_MS as u16,
         }
@@ -677,7 +677,7 @@ impl State {
                     }
                     // Once the last measurement has sampled the standing head, it turns on.
                     let sampled = self.cycles_ms(samples - 1) + 3;
-                    if !moving && self.scan.cycle_x16 != 0 && next < points && since_on >= sampled {
+                    if !moving && self.scan.cycle_qms != 0 && next < points && since_on >= sampled {
                         self.turn_head_to_point(board, next);
                         return self.scan.phase = Phase::Measuring { index, moving: true };
                     }
@@ -770,13 +770,16 @@ impl State {
     /// change of its output by [`CHANGE_CODES`] that comes more than [`CLUSTER_MS`] after the
     /// previous one starts a cycle (the LED pulse's spike, else the new result). An interval
     /// between two starts within the data sheets' range is a plausible cycle; the first
-    /// [`TIMED_CYCLES`] plausible cycles in a row give the cycle, their span taken 2 ms longer:
-    /// each start is seen within a millisecond, on a millisecond clock, so the timed cycle is
-    /// never shorter than the sensor's and at most 0.5 ms longer. The readings of a point then
-    /// fall after their measurement's result and before the next cycle's spike for every cycle
-    /// and output delay of the data sheets, up to 15 readings of the 38.3 ms class and 4 of the
-    /// 16.5 ms class (docs/scanning.md). An output that does not change (nothing within reach)
-    /// leaves the cycle unknown. Then point 0 is measured, from a new power-on.
+    /// [`TIMED_CYCLES`] plausible cycles in a row give the cycle (their span in ms is their mean
+    /// in quarter milliseconds), the span taken 2 ms longer: each start is seen within a
+    /// millisecond on a millisecond clock, so the timed cycle is never shorter than the sensor's
+    /// and less than a millisecond longer. A point's readings then fall after their
+    /// measurements' results and before the next cycle's spikes for every cycle and output
+    /// delay of the data sheets: up to 15 readings of the 38.3 ms class, 2 of the 16.5 ms class
+    /// at its fastest with the longest delay (docs/scanning.md). Four cycles, not more: a run
+    /// must fit between the host's requests, whose answers hold the loop for milliseconds. An
+    /// output that does not change (nothing within reach) leaves the cycle unknown. Then point
+    /// 0 is measured, from a new power-on.
     fn time_cycle<B: Board>(&mut self, board: &mut B, now: u16) {
         let Phase::Timing { mut run, mut start_ms, mut change_ms } = self.scan.phase else {
             return;
@@ -794,15 +797,16 @@ impl State {
             self.scan.last_code = code;
             if start_ms == 0 || now.wrapping_sub(change_ms) > CLUSTER_MS as u16 {
                 // A cycle starts: the first change after a quiet spell.
-                let interval = now.wrapping_sub(start_ms);
-                if start_ms != 0 && (u16::from(low)..=u16::from(high)).contains(&interval) {
+                let interval = u8::try_from(now.wrapping_sub(start_ms)).unwrap_or(u8::MAX);
+                if start_ms != 0 && (low..=high).contains(&interval) {
                     run += 1;
-                    self.scan.cycle_x16 = self.scan.cycle_x16.wrapping_add(interval);
+                    // At most TIMED_CYCLES · 49 + 2 ms in all: a byte.
+                    self.scan.cycle_qms = self.scan.cycle_qms.wrapping_add(interval);
                 } else {
                     // A start was missed (or this is the first): a new run from here, its span
                     // taken 2 ms longer.
                     run = 0;
-                    self.scan.cycle_x16 = 2;
+                    self.scan.cycle_qms = 2;
                 }
                 start_ms = now;
             }
@@ -810,9 +814,9 @@ impl State {
         }
         let give_up = timing.warm_up_ms + u16::from(TIMED_CYCLES + 3) * u16::from(high);
         self.scan.phase = if run >= TIMED_CYCLES || now >= give_up {
-            // The span of eight cycles, twice, is their mean in sixteenths of a millisecond
-            // (at most 2 · (8 · 49 + 2)).
-            self.scan.cycle_x16 = if run < TIMED_CYCLES { 0 } else { self.scan.cycle_x16 << 1 };
+            if run < TIMED_CYCLES {
+                self.scan.cycle_qms = 0;
+            }
             // From a new power-on: its first measurement samples the standing head.
             self.arrive(board, 0)
         } else {

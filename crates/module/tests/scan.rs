@@ -372,8 +372,8 @@ fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spi
         (slow, 28_700, 5_000, &[1, 3, 8, 15]),
         (slow, 47_900, 1_000, &[1, 3, 8, 15]),
         (slow, 41_730, 3_200, &[3, 15]),
-        (fast, 16_500, 5_000, &[1, 3, 8]),
-        (fast, 12_800, 5_000, &[1, 3, 4]),
+        (fast, 16_500, 5_000, &[1, 3, 5]),
+        (fast, 12_800, 5_000, &[1, 2]),
         (fast, 20_200, 1_000, &[3, 8, 15]),
     ];
     for (model, cycle_us, delay_us, readings) in cases {
