@@ -6,6 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
 use emr_host::sim::SimConfig;
+use emr_host::sim::native::RX_CAPACITY;
 use emr_proto::cobs::{Decoded, Decoder, FrameError};
 use emr_proto::crc::crc16;
 use emr_proto::{
@@ -122,7 +123,7 @@ fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
             let near_end_deg = f64::from(end_cdeg - 2 * i32::from(config.step_cdeg)) / 100.0;
             let near_end = board.sim.head_angle_deg() > near_end_deg;
             for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
-                if near_end && bytes.len() > 48 {
+                if near_end && bytes.len() > RX_CAPACITY {
                     continue;
                 }
                 sent.extend_from_slice(&bytes);
@@ -131,7 +132,7 @@ fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
                 // the receive ring holds even then (docs/protocol.md §1.4).
                 for piece in bytes.chunks(32) {
                     board.send_bytes(piece);
-                    if bytes.len() > 48 {
+                    if bytes.len() > RX_CAPACITY {
                         board.run_ms(6);
                     }
                 }

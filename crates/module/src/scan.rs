@@ -32,8 +32,8 @@ use emr_localmap::{GridKind as MapKind, Rasteriser, Sample, SineTable};
 use emr_mlp::Output;
 use emr_proto::request::opcode;
 use emr_proto::{
-    ErrorCode, ErrorReply, FaultSource, GridKind, MAX_PAYLOAD, MotorId, Quality, RangeSample,
-    ScanConfig, ScanEnd, ScanMode, SensorId,
+    ErrorCode, ErrorReply, FaultSource, GridKind, MAX_PAYLOAD, MotorCommand, MotorId, PowerCommand,
+    Quality, RangeSample, Request, ScanConfig, ScanEnd, ScanMode, SensorId,
 };
 
 use crate::board::Board;
@@ -322,17 +322,14 @@ impl<E: EepromRead> Iterator for StoredSamples<'_, E> {
 }
 
 /// The requests a running scan does not refuse as busy (protocol §3.1).
-pub(crate) fn allowed_while_scanning(request: &emr_proto::Request<'_>) -> bool {
+pub(crate) fn allowed_while_scanning(request: &Request<'_>) -> bool {
     matches!(
         request,
-        emr_proto::Request::Status
-            | emr_proto::Request::Faults
-            | emr_proto::Request::Power(emr_proto::PowerCommand::Query)
-            | emr_proto::Request::Motor(
-                _,
-                emr_proto::MotorCommand::Stop | emr_proto::MotorCommand::Query
-            )
-            | emr_proto::Request::GetScanConfig
+        Request::Status
+            | Request::Faults
+            | Request::Power(PowerCommand::Query)
+            | Request::Motor(_, MotorCommand::Stop | MotorCommand::Query)
+            | Request::GetScanConfig
     )
 }
 
@@ -812,6 +809,8 @@ impl State {
             }
             change_ms = now;
         }
+        // Room for the run's starts and three longest cycles more: a missed start begins a new
+        // run.
         let give_up = timing.warm_up_ms + u16::from(TIMED_CYCLES + 3) * u16::from(high);
         self.scan.phase = if run >= TIMED_CYCLES || now >= give_up {
             if run < TIMED_CYCLES {
