@@ -142,9 +142,10 @@ pub enum Phase {
     ToStart,
     /// Step mode, at the first angle: timing the sensor's measuring cycle from the changes of
     /// its output: the last cycle start at `start_ms` (0: none yet), the last change at
-    /// `change_ms` (both counted from the sensor's power-on, [`Scan::on_ms`]), and `run`
+    /// `change_ms`, the output last looked at at `seen_ms`, and looked at every millisecond
+    /// since `watched_ms` (all counted from the sensor's power-on, [`Scan::on_ms`]), and `run`
     /// plausible cycles in a row up to the last start, their span summed in
-    /// [`Scan::cycle_qms`].
+    /// [`Scan::cycle_qms`] (0 while no run has a watched first start).
     Timing {
         /// Plausible cycles in a row up to the last start.
         run: u8,
@@ -152,6 +153,10 @@ pub enum Phase {
         start_ms: u16,
         /// When the output last changed, ms after the power-on.
         change_ms: u16,
+        /// When the output was last looked at, ms after the power-on.
+        seen_ms: u16,
+        /// Since when the output has been looked at every millisecond, ms after the power-on.
+        watched_ms: u16,
     },
     /// Step mode: point `index`'s measurements are being taken (the sensor was switched on at
     /// [`Scan::on_ms`]); `moving` once the head turns on to the next point meanwhile.
@@ -528,6 +533,10 @@ impl State {
                 return Err(ErrorReply::new(ErrorCode::NotImplemented, MODE_BYTE));
             }
         };
+        // The head's network is read from the EEPROM now, while the host waits for this
+        // answer, not at the first sample, where it would hold the loop for some ms while bytes
+        // arrive (protocol §1.4). A fault shows at the first sample.
+        let _ = self.converter(board, SensorId::HEAD);
         self.scan.phase = Phase::ToStart;
         self.scan.stored = 0;
         self.scan.angle = AngleReadings::NONE;
@@ -649,7 +658,7 @@ impl State {
                 } else {
                     self.arrive(board, 0);
                     self.scan.last_code = NO_CODE;
-                    Phase::Timing { run: 0, start_ms: 0, change_ms: 0 }
+                    Phase::Timing { run: 0, start_ms: 0, change_ms: 0, seen_ms: 0, watched_ms: 0 }
                 }
             }
             Phase::Timing { .. } => return self.time_cycle(board, since_on),
@@ -659,7 +668,8 @@ impl State {
                 let taken = self.scan.angle.taken;
                 let next = index + 1;
                 if taken < samples {
-                    if since_on >= self.reading_due(taken) {
+                    let due = since_on >= self.reading_due(taken);
+                    if due {
                         // One reading per measurement (each a burst's median against
                         // spikes); their mean is the angle's sample.
                         let reading = self.raw_reading_with(board, SensorId::HEAD, BURST);
@@ -678,7 +688,10 @@ impl State {
                         self.turn_head_to_point(board, next);
                         return self.scan.phase = Phase::Measuring { index, moving: true };
                     }
-                    if self.scan.angle.taken < samples {
+                    // The sample is stored at the next turn of the loop, not after the reading's
+                    // burst: the two together would hold it longer than an EEPROM write
+                    // (protocol §1.4).
+                    if due || self.scan.angle.taken < samples {
                         return;
                     }
                 }
@@ -774,52 +787,83 @@ impl State {
     /// measurements' results and before the next cycle's spikes for every cycle and output
     /// delay of the data sheets: up to 15 readings of the 38.3 ms class, 2 of the 16.5 ms class
     /// at its fastest with the longest delay (docs/scanning.md). Four cycles, not more: a run
-    /// must fit between the host's requests, whose answers hold the loop for milliseconds. An
-    /// output that does not change (nothing within reach) leaves the cycle unknown. Then point
-    /// 0 is measured, from a new power-on.
+    /// must fit between the host's requests, whose answers hold the loop for milliseconds. A
+    /// start seen after such a hold may be late: it must not begin or end a run (the span is
+    /// theirs), and a run whose last start it would be takes one cycle more. An output that
+    /// does not change (nothing within reach) leaves the cycle unknown. Then point 0 is
+    /// measured, from a new power-on.
     fn time_cycle<B: Board>(&mut self, board: &mut B, now: u16) {
-        let Phase::Timing { mut run, mut start_ms, mut change_ms } = self.scan.phase else {
+        let Phase::Timing { mut run, mut start_ms, mut change_ms, seen_ms, mut watched_ms } =
+            self.scan.phase
+        else {
             return;
         };
         let timing = timing(self.head_model());
         if now < timing.warm_up_ms {
             return;
         }
+        // A change seen now happened after the last look: at `since` at the earliest.
+        let mut since = now;
+        if now.wrapping_sub(seen_ms) > 1 {
+            // The loop was held (or this is the first look): the watch starts again.
+            watched_ms = now;
+            since = seen_ms.wrapping_add(1);
+        }
         let code = sensors::sample(board, SensorId::HEAD.number()).unwrap_or(0);
         let (low, high) = timing.cycle_range_ms;
+        let mut timed = false;
         if self.scan.last_code == NO_CODE {
             // The first look after the warm-up: the code to compare with.
             self.scan.last_code = code;
         } else if code.abs_diff(self.scan.last_code) >= CHANGE_CODES {
             self.scan.last_code = code;
-            if start_ms == 0 || now.wrapping_sub(change_ms) > CLUSTER_MS as u16 {
-                // A cycle starts: the first change after a quiet spell.
+            if start_ms == 0 || since.wrapping_sub(change_ms) > CLUSTER_MS as u16 {
+                // A cycle starts: the first change after a quiet spell (surely after it: a
+                // change the loop was held over may belong to the last one's cluster).
                 let interval = u8::try_from(now.wrapping_sub(start_ms)).unwrap_or(u8::MAX);
-                if start_ms != 0 && (low..=high).contains(&interval) {
+                // A start is seen when it happens only if the quiet spell before it was
+                // watched: a run's first and last start must be (the span is theirs). A run
+                // whose last start the loop was held over takes one cycle more.
+                let watched = now.wrapping_sub(watched_ms) > CLUSTER_MS as u16;
+                let counts = start_ms != 0
+                    && (low..=high).contains(&interval)
+                    && self.scan.cycle_qms != 0
+                    && run <= TIMED_CYCLES;
+                if counts {
                     run += 1;
-                    // At most TIMED_CYCLES · 49 + 2 ms in all: a byte.
+                    // At most (TIMED_CYCLES + 1) · 49 + 2 ms in all: a byte.
                     self.scan.cycle_qms = self.scan.cycle_qms.wrapping_add(interval);
-                } else {
+                    timed = run >= TIMED_CYCLES && watched;
+                }
+                if !timed && (!counts || run > TIMED_CYCLES) {
                     // A start was missed (or this is the first): a new run from here, its span
-                    // taken 2 ms longer.
+                    // taken 2 ms longer; from the next start if this one was not watched.
                     run = 0;
-                    self.scan.cycle_qms = 2;
+                    self.scan.cycle_qms = if watched { 2 } else { 0 };
                 }
                 start_ms = now;
             }
             change_ms = now;
         }
-        // Room for the run's starts and three longest cycles more: a missed start begins a new
-        // run.
-        let give_up = timing.warm_up_ms + u16::from(TIMED_CYCLES + 3) * u16::from(high);
-        self.scan.phase = if run >= TIMED_CYCLES || now >= give_up {
-            if run < TIMED_CYCLES {
-                self.scan.cycle_qms = 0;
-            }
+        // Room for two runs and three longest cycles more: a missed start, or one the loop was
+        // held over at a run's end, begins a new run.
+        let give_up = timing.warm_up_ms + u16::from(2 * TIMED_CYCLES + 3) * u16::from(high);
+        self.scan.phase = if timed || now >= give_up {
+            self.scan.cycle_qms = match (timed, run > TIMED_CYCLES) {
+                (false, _) => 0,
+                (true, false) => self.scan.cycle_qms,
+                // The span of one cycle more, in ms, times 4/5 (as 205/256, rounded up, so
+                // that it stays never short: at most 0.3 ms above): the mean in quarter ms.
+                (true, true) => {
+                    const _: () = assert!(TIMED_CYCLES == 4, "4/5 is written as 205/256");
+                    let [_, mean] = (u16::from(self.scan.cycle_qms) * 205 + 255).to_le_bytes();
+                    mean
+                }
+            };
             // From a new power-on: its first measurement samples the standing head.
             self.arrive(board, 0)
         } else {
-            Phase::Timing { run, start_ms, change_ms }
+            Phase::Timing { run, start_ms, change_ms, seen_ms: now, watched_ms }
         };
     }
 

@@ -359,6 +359,65 @@ fn timed_head(input: u8, now_us: u64, powered_us: Option<u64>) -> Option<u16> {
     Some(level + if spike { 40 } else { 0 })
 }
 
+/// Every reading of every point of the scan just run came from a measurement of its own, a
+/// later one than the reading before, outside the LED's spikes (the conversions `timed_head`
+/// logged); with `exact`, reading `k` from measurement `k`, the first after the power-on
+/// being 0 (what a timed cycle gives; an unknown one spaces the readings by the longest).
+fn assert_readings_from_their_measurements(case: &str, samples: u8, points: u16, exact: bool) {
+    let conversions = CONVERSIONS.with(|c| c.borrow().clone());
+    // One power-on to time the cycle at the first angle, then one per point.
+    let mut sessions: Vec<Vec<(u64, u64)>> = Vec::new();
+    for &(now, age) in &conversions {
+        match sessions.last_mut() {
+            Some(session) if session.last().is_some_and(|&(_, a)| a <= age) => {
+                session.push((now, age));
+            }
+            _ => sessions.push(vec![(now, age)]),
+        }
+    }
+    assert_eq!(sessions.len(), usize::from(points) + 1, "{case}");
+    let timing = SensorTiming::current();
+    for (point, session) in sessions[1..].iter().enumerate() {
+        // A burst: conversions less than 2 ms apart.
+        let mut bursts: Vec<Vec<u64>> = Vec::new();
+        for &(_, age) in session {
+            match bursts.last_mut() {
+                Some(burst) if age - burst.last().unwrap() < 2_000 => burst.push(age),
+                _ => bursts.push(vec![age]),
+            }
+        }
+        assert_eq!(bursts.len(), usize::from(samples), "{case}, point {point}");
+        let mut before = None;
+        for (k, burst) in bursts.iter().enumerate() {
+            let (first, _) = timing.at(burst[0]);
+            for &age in burst {
+                let (shown, spike) = timing.at(age);
+                let own = if exact { shown == Some(k as u64) } else { shown == first };
+                assert!(own, "{case}, point {point}: reading {k} at {age} µs shows {shown:?}");
+                assert!(!spike, "{case}, point {point}: reading {k} at {age} µs in a spike");
+            }
+            assert!(
+                first.is_some() && first > before,
+                "{case}, point {point}: reading {k} repeats measurement {first:?}"
+            );
+            before = first;
+        }
+    }
+}
+
+/// A bench whose head sensor runs with `cycle_us` and `delay_us`, configured for a quarter
+/// turn with `samples` readings per point.
+fn timed_bench(model: u8, cycle_us: u64, delay_us: u64, samples: u8) -> Bench {
+    TIMING.set((cycle_us, delay_us));
+    CONVERSIONS.with(|c| c.borrow_mut().clear());
+    let mut bench = Bench::new();
+    bench.upload(0, model, 1, 0, &image(model, adc_kind::AVR_10BIT_5V)).unwrap();
+    bench.board.adc_script = Some(timed_head);
+    let config = ScanConfig { range_cdeg: 900, samples, ..emr_module::scan::DEFAULT_CONFIG };
+    bench.ask(Request::SetScanConfig(config)).unwrap();
+    bench
+}
+
 #[test]
 fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spikes() {
     // The data sheets' cycles of 38.3 ± 9.6 ms (GP2Y0A02YK0F) and 16.5 ± 3.7 ms (GP2Y0A41SK0F),
@@ -378,57 +437,56 @@ fn each_reading_of_a_point_should_come_from_its_own_measurement_and_miss_the_spi
     ];
     for (model, cycle_us, delay_us, readings) in cases {
         for &samples in readings {
-            TIMING.set((cycle_us, delay_us));
-            CONVERSIONS.with(|c| c.borrow_mut().clear());
-            let mut bench = Bench::new();
-            bench.upload(0, model, 1, 0, &image(model, adc_kind::AVR_10BIT_5V)).unwrap();
-            bench.board.adc_script = Some(timed_head);
-            let config =
-                ScanConfig { range_cdeg: 900, samples, ..emr_module::scan::DEFAULT_CONFIG };
-            bench.ask(Request::SetScanConfig(config)).unwrap();
+            let mut bench = timed_bench(model, cycle_us, delay_us, samples);
             let started = run_scan(&mut bench);
             let case = format!(
                 "model {model}, cycle {cycle_us} µs, delay {delay_us} µs, {samples} readings"
             );
             assert_eq!(bench.status().scan_end, ScanEnd::Complete, "{case}");
-            let conversions = CONVERSIONS.with(|c| c.borrow().clone());
-            // One power-on to time the cycle at the first angle, then one per point.
-            let mut sessions: Vec<Vec<(u64, u64)>> = Vec::new();
-            for &(now, age) in &conversions {
-                match sessions.last_mut() {
-                    Some(session) if session.last().is_some_and(|&(_, a)| a <= age) => {
-                        session.push((now, age));
+            assert_readings_from_their_measurements(&case, samples, started.points, true);
+        }
+    }
+}
+
+#[test]
+fn a_loop_held_while_the_cycle_is_timed_should_not_make_the_readings_early() {
+    // The answer to a host's request holds the main loop for milliseconds (the UART sends
+    // it): the module then sees an output change late. Holds of 2–5 ms, every `period` ms
+    // from `phase` ms after the scan's start, while the cycle is timed and the points are
+    // measured; 15 readings per point make a timed cycle short by a quarter of a millisecond
+    // show as readings of the measurement before.
+    let slow = sensor_model::GP2Y0A02YK0F;
+    let fast = sensor_model::GP2Y0A41SK0F;
+    for (model, cycle_us, delay_us, samples) in
+        [(slow, 38_300, 5_000, 15), (slow, 28_700, 1_000, 15), (fast, 16_500, 5_000, 5)]
+    {
+        for (hold, period) in [(2, 41), (3, 61), (5, 97)] {
+            for phase in (0..period).step_by(4) {
+                let mut bench = timed_bench(model, cycle_us, delay_us, samples);
+                let frame = bench.ask(Request::Scan).unwrap();
+                let Response::ScanStarted(started) = Bench::response(&frame) else { panic!() };
+                let start = bench.board.now_ms;
+                let case = format!(
+                    "model {model}, cycle {cycle_us} µs, delay {delay_us} µs, holds of {hold} \
+                     ms every {period} ms from {phase} ms"
+                );
+                let mut finished = false;
+                for turn in 1..=40_000 {
+                    bench.module.poll(&mut bench.board);
+                    bench.board.take_frames();
+                    emr_module::board::System::idle(&mut bench.board);
+                    if (bench.board.now_ms - start) % period == phase {
+                        bench.board.advance_us(hold * 1000);
                     }
-                    _ => sessions.push(vec![(now, age)]),
-                }
-            }
-            assert_eq!(sessions.len(), usize::from(started.points) + 1, "{case}");
-            let timing = SensorTiming::current();
-            for (point, session) in sessions[1..].iter().enumerate() {
-                // A burst: conversions less than 2 ms apart.
-                let mut bursts: Vec<Vec<u64>> = Vec::new();
-                for &(_, age) in session {
-                    match bursts.last_mut() {
-                        Some(burst) if age - burst.last().unwrap() < 2_000 => burst.push(age),
-                        _ => bursts.push(vec![age]),
+                    // (The bench's requests take no time: they hold nothing.)
+                    if turn % 200 == 0 && bench.status().state != ModuleState::Scanning {
+                        finished = true;
+                        break;
                     }
                 }
-                assert_eq!(bursts.len(), usize::from(samples), "{case}, point {point}");
-                for (k, burst) in bursts.iter().enumerate() {
-                    for &age in burst {
-                        let (shown, spike) = timing.at(age);
-                        assert_eq!(
-                            shown,
-                            Some(k as u64),
-                            "{case}, point {point}: reading {k} at {age} µs shows another \
-                             measurement"
-                        );
-                        assert!(
-                            !spike,
-                            "{case}, point {point}: reading {k} at {age} µs in a spike"
-                        );
-                    }
-                }
+                assert!(finished, "{case}: the scan did not finish");
+                assert_eq!(bench.status().scan_end, ScanEnd::Complete, "{case}");
+                assert_readings_from_their_measurements(&case, samples, started.points, false);
             }
         }
     }
