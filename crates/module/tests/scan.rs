@@ -454,7 +454,9 @@ fn a_loop_held_while_the_cycle_is_timed_should_not_make_the_readings_early() {
     // it): the module then sees an output change late. Holds of 2–5 ms, every `period` ms
     // from `phase` ms after the scan's start, while the cycle is timed and the points are
     // measured; 15 readings per point make a timed cycle short by a quarter of a millisecond
-    // show as readings of the measurement before.
+    // show (a reading of the measurement before, or a burst across a result). A timing that
+    // fell back to an unknown cycle shows too: its readings, a longest cycle apart, meet the
+    // spikes.
     let slow = sensor_model::GP2Y0A02YK0F;
     let fast = sensor_model::GP2Y0A41SK0F;
     for (model, cycle_us, delay_us, samples) in
@@ -471,6 +473,7 @@ fn a_loop_held_while_the_cycle_is_timed_should_not_make_the_readings_early() {
                      ms every {period} ms from {phase} ms"
                 );
                 let mut finished = false;
+                // At least 40 s of the module's time, a turn of its loop per ms or more.
                 for turn in 1..=40_000 {
                     bench.module.poll(&mut bench.board);
                     bench.board.take_frames();
