@@ -148,7 +148,7 @@ fn the_default_scan_should_match_the_room() {
     // The misses and the stray cells are the side walls near the far end of the rated range:
     // there a gray wall reads up to 25 mV (about 10 cm) nearer than a white one, and the network
     // trained for the middle of the two places either up to about 5 cm off, and the noise of
-    // three readings is 7 cm (docs/scanning.md). Measured 0.934 and 0.982.
+    // three readings is 7 cm (docs/scanning.md). Measured 0.945 and 0.982.
     assert!(s.wall_cell_precision.unwrap() >= 0.9, "{s:?}");
     assert!(s.wall_cell_recall.unwrap() >= 0.95, "{s:?}");
     assert!(s.energy_j > 0.0 && s.energy_j < s.session_energy_j + 1e-9);

@@ -47,9 +47,9 @@ fn flat_tour_should_close_its_loops_and_remove_most_of_the_drift() {
             r["loop_closures"]
         );
         // Thresholds: docs/mapping.md, "The flat". The wall scores are below the issue's
-        // 0.9 (measured 0.58–0.65 and 0.44–0.49): they are reported, and must not fall. The
+        // 0.9 (measured 0.57–0.64 and 0.49–0.50): they are reported, and must not fall. The
         // test below shows the shortfall is the poses' (the same scans at the true poses
-        // score 0.98 and 0.95).
+        // score 0.98 and 0.94).
         assert!(corrected <= odometry / 3.0, "{corrected} vs {odometry}");
         assert!(r["loop_closures"].as_u64().unwrap() > 0);
         assert!(number("wall_cell_precision") >= 0.55 && number("wall_cell_recall") >= 0.40);
@@ -65,7 +65,7 @@ fn flat_tour_should_close_its_loops_and_remove_most_of_the_drift() {
 fn flat_map_at_the_true_poses_should_bound_the_wall_scores() {
     // The flat's scans by the simulated module inserted at the true poses, without matching
     // and without the compass: what the scans and the score leave of precision and recall
-    // (measured 0.982 and 0.953), the ceiling a correct trajectory reaches. A map that falls
+    // (measured 0.981 and 0.939), the ceiling a correct trajectory reaches. A map that falls
     // short of it with the corrected poses falls short by its poses.
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/rooms");
     let tour = Tour::from_file(&data.join("flat-tour.toml")).unwrap();
