@@ -117,6 +117,7 @@ pub mod planner;
 mod table;
 
 pub use error::PlanError;
+pub use fixed::div_ceil;
 pub use params::{MAX_RATE_STEPS_PER_S, Params, Profile};
 pub use phase::{PhaseSequence, phase_pattern};
 pub use planner::{Direction, Planner, SpeedLimit, Step, SupportPoint};
