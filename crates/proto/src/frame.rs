@@ -128,6 +128,8 @@ impl<T: AsRef<[u8]>> Frame<T> {
     }
 
     /// The CRC as received.
+    // Out of line: the module's request handling inlined it three times (156 B on the AVR).
+    #[inline(never)]
     pub fn crc(&self) -> u16 {
         let bytes = self.bytes();
         match bytes.len().checked_sub(field::CRC_LEN).and_then(|at| bytes.get(at..)) {
