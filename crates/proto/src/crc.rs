@@ -45,12 +45,10 @@ impl Crc16 {
         self.state = state;
     }
 
-    /// Feeds a slice of bytes (one routine for every caller: the firmware has several).
-    #[inline(never)]
+    /// Feeds a slice of bytes.
+    #[inline]
     pub fn update(&mut self, bytes: &[u8]) {
-        for &byte in bytes {
-            self.update_byte(byte);
-        }
+        self.state = updated(self.state, bytes);
     }
 
     /// The check sum of everything fed so far (the register is not consumed).
@@ -64,6 +62,17 @@ impl Default for Crc16 {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// The register `state` after `bytes`: one routine for every caller (the firmware has several),
+/// taking and returning the register by value, so that no caller keeps it in memory for it.
+#[inline(never)]
+fn updated(state: u16, bytes: &[u8]) -> u16 {
+    let mut crc = Crc16 { state };
+    for &byte in bytes {
+        crc.update_byte(byte);
+    }
+    crc.state
 }
 
 /// The CRC-16/IBM-3740 of `bytes`.
