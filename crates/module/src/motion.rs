@@ -185,7 +185,7 @@ impl Axis {
             _ => 0,
         };
         // The planner's out-of-line division: `u32::div_ceil` inlined twice here cost 100 B.
-        let of_rate = |rate: u16| emr_ramp::div_ceil(TIMER_HZ, u32::from(rate.max(1)));
+        let of_rate = |rate: u16| emr_ramp::interval_ticks(TIMER_HZ, u32::from(rate.max(1)));
         let last = points.len().wrapping_sub(2);
         // One point: a ramp shorter than a step, which cruises at the start-stop rate (the
         // planner's table for a top rate within a step of the start rate).

@@ -120,7 +120,7 @@ const fn mul_wide(x: u32, y: u32) -> (u32, u32) {
 ///
 /// Up.
 #[inline(never)]
-pub const fn div_ceil(numerator: u32, denominator: u32) -> u32 {
+pub(crate) const fn div_ceil(numerator: u32, denominator: u32) -> u32 {
     // numerator >= 1 (the callers' timer frequency), so the quotient is below u32::MAX.
     match numerator.wrapping_sub(1).checked_div(denominator) {
         Some(quotient) => quotient.wrapping_add(1),

@@ -117,9 +117,24 @@ pub mod planner;
 mod table;
 
 pub use error::PlanError;
-pub use fixed::div_ceil;
 pub use params::{MAX_RATE_STEPS_PER_S, Params, Profile};
 pub use phase::{PhaseSequence, phase_pattern};
 pub use planner::{Direction, Planner, SpeedLimit, Step, SupportPoint};
+
+/// The interval of `rate_steps_per_s` in ticks of a `timer_hz` timer, rounded up: what the
+/// planner's table holds for its start-stop and cruise rates (so that a caller can check a
+/// table against its rates with the planner's own division, one out-of-line copy on an AVR).
+/// `timer_hz` is at least 1 (as [`Params`] requires); a rate of 0 gives 0.
+///
+/// ```
+/// assert_eq!(emr_ramp::interval_ticks(250_000, 2500), 100);
+/// assert_eq!(emr_ramp::interval_ticks(250_000, 2499), 101);
+/// assert_eq!(emr_ramp::interval_ticks(250_000, 0), 0);
+/// ```
+#[inline]
+#[must_use]
+pub const fn interval_ticks(timer_hz: u32, rate_steps_per_s: u32) -> u32 {
+    fixed::div_ceil(timer_hz, rate_steps_per_s)
+}
 
 const _: () = assert!(core::mem::size_of::<Planner>() <= 120);
