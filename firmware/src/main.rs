@@ -61,7 +61,12 @@ fn main() -> ! {
         // A request written over I²C (protocol §5): the same handling, the answer for the
         // master's next read.
         if let Some(request) = twi::pending_request() {
-            twi::answer(module.handle_frame(request, &mut board));
+            // SAFETY: the reply is the module's buffer for I²C, in the static `MODULE`; it is
+            // written again only by `handle_frame`, for the next pending request.
+            #[allow(unsafe_code)] // Reason: the slave sends the module's reply in place.
+            unsafe {
+                twi::answer(module.handle_frame(request, &mut board));
+            }
             if module.restart_pending() {
                 // `z`: restart once the master has read the answer (at most 100 ms).
                 let asked_ms = clock::now_ms();

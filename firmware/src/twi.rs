@@ -26,7 +26,7 @@
 //! wins the arbitration the transfer stops, and when it addresses the module the slave side
 //! takes over at once; the transfer is tried again once the slave side is idle, at most
 //! [`ATTEMPTS`] times, each start waiting at most about 50 ms for the bus.
-#![allow(unsafe_code)] // Reason: TWI register writes (`bits` is unsafe in the PAC), the pending request.
+#![allow(unsafe_code)] // Reason: TWI register writes (`bits` is unsafe in the PAC), the pending request, the response sent from the module's buffer.
 
 use embedded_hal::i2c::{self, ErrorKind, NoAcknowledgeSource, Operation, SevenBitAddress};
 use emr_proto::MAX_FRAME_LEN;
@@ -136,8 +136,12 @@ struct Slave {
     request_len: u8,
     /// The request frame, one byte more than the longest (so that a longer write is seen).
     request: [u8; MAX_FRAME_LEN + 1],
-    /// The response's length and bytes (protocol §5.2); `response[0] == 0`: not ready.
-    response: [u8; 1 + MAX_FRAME_LEN],
+    /// The response's length (protocol §5.2, the first byte a read sends; 0: not ready).
+    response_len: u8,
+    /// Its bytes: the module's reply buffer for this transport, not a copy (70 B of SRAM). The
+    /// main loop writes that buffer only for a pending request, and the write of that request
+    /// has set `response_len` to 0 before it, so the interrupt never reads it meanwhile.
+    response: *const u8,
     /// The next byte of `response` a read sends.
     sent: u8,
     /// The length the read in progress sends (`response[0]` at its address).
@@ -145,6 +149,10 @@ struct Slave {
     /// A read has taken the whole response.
     delivered: bool,
 }
+
+// SAFETY: `response` points into the module's static reply buffer (or nowhere), which outlives
+// every handler; `Slave` is only reached through `SLAVE`, with the interrupts off.
+unsafe impl Send for Slave {}
 
 /// [`Slave`], reached with the interrupts off, or (its request) by the main loop while `pending`
 /// keeps the interrupt away from it.
@@ -154,7 +162,8 @@ static SLAVE: Shared<Slave> = Shared::new(Slave {
     pending: false,
     request_len: 0,
     request: [0; MAX_FRAME_LEN + 1],
-    response: [0; 1 + MAX_FRAME_LEN],
+    response_len: I2C_NOT_READY,
+    response: core::ptr::null(),
     sent: 0,
     reading: 0,
     delivered: false,
@@ -189,7 +198,7 @@ impl Slave {
                 // A new write discards the response (protocol §5.1).
                 self.receiving = true;
                 self.request_len = 0;
-                self.response[0] = I2C_NOT_READY;
+                self.response_len = I2C_NOT_READY;
             }
             SR_DATA => {
                 let at = self.request_len;
@@ -212,12 +221,15 @@ impl Slave {
                     // waits for the next read.
                     self.busy = true;
                     self.sent = 0;
-                    self.reading = self.response[0];
+                    self.reading = self.response_len;
                 }
                 let len = self.reading;
                 let at = self.sent;
-                let byte = match self.response.get(usize::from(at)) {
-                    Some(&byte) if at <= len => byte,
+                let byte = match at {
+                    0 => len,
+                    // SAFETY: `at − 1 < len`, the length of the reply `answer` was given, whose
+                    // bytes stay in place while the length is not 0 (see `response`).
+                    _ if at <= len => unsafe { self.response.add(usize::from(at - 1)).read() },
                     _ => I2C_FILL,
                 };
                 self.sent = at.saturating_add(1);
@@ -257,15 +269,20 @@ pub fn pending_request() -> Option<&'static [u8]> {
 }
 
 /// Puts the raw response to the pending request in place for the next read (`None`: the
-/// request cannot be answered; reads stay "not ready"), and accepts writes again.
-pub fn answer(response: Option<&[u8]>) {
+/// request cannot be answered; reads stay "not ready"), and accepts writes again. The reads
+/// send `response` where it is, not a copy.
+///
+/// # Safety
+/// `response` must stay in place and unchanged until the next request is pending: the module's
+/// reply buffer for I²C is (`Module::handle_frame` writes it only for a pending request).
+pub unsafe fn answer(response: Option<&[u8]>) {
     with_slave(|slave| {
         if let Some(response) = response
             && let Ok(len) = u8::try_from(response.len())
-            && let Some(area) = slave.response.get_mut(1..=usize::from(len))
+            && usize::from(len) <= MAX_FRAME_LEN
         {
-            area.copy_from_slice(response);
-            slave.response[0] = len;
+            slave.response = response.as_ptr();
+            slave.response_len = len;
             slave.delivered = false;
         }
         slave.pending = false;
