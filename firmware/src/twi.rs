@@ -142,9 +142,9 @@ struct Slave {
     /// main loop writes that buffer only for a pending request, and the write of that request
     /// has set `response_len` to 0 before it, so the interrupt never reads it meanwhile.
     response: *const u8,
-    /// The next byte of `response` a read sends.
+    /// The next byte a read sends: 0 the length, `k` byte `k − 1` of `response`.
     sent: u8,
-    /// The length the read in progress sends (`response[0]` at its address).
+    /// The length the read in progress sends (`response_len` at its address).
     reading: u8,
     /// A read has taken the whole response.
     delivered: bool,

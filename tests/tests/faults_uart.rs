@@ -1,7 +1,7 @@
 //! Bad bytes on the UART (`docs/reliability.md`): garbage, truncated, oversized and bad-CRC
-//! frames, also while a scan runs (all but the oversized ones there: protocol §1.4). Each is counted in `f`, the next valid request is answered
-//! correctly, and the scan completes with all its samples. On the host build of the module and
-//! on the firmware in simavr.
+//! frames, also while a scan runs (all but the oversized ones there: protocol §1.4). Each is
+//! counted in `f`, the next valid request is answered correctly, and the scan completes with
+//! all its samples. On the host build of the module and on the firmware in simavr.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 

@@ -238,6 +238,8 @@ impl Module {
     /// Handles one raw frame (COBS removed) from the I²C slave; returns the raw response to
     /// send, or `None` when the frame cannot be answered (too short to carry a sequence
     /// number). A retransmitted request gets the same response again without being executed.
+    /// The response stays in place and unchanged until the next call: the firmware's I²C slave
+    /// sends it from there.
     pub fn handle_frame<B: Board>(&mut self, raw: &[u8], board: &mut B) -> Option<&[u8]> {
         let reply = &mut self.replies[1];
         if handle(&mut self.state, reply, raw, board) { Some(reply.bytes()) } else { None }
