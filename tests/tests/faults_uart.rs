@@ -61,6 +61,9 @@ fn classify(stream: &[u8]) -> Expected {
             Some(Decoded::Discarded { error: FrameError::Malformed, .. }) => {
                 expected.malformed += 1;
             }
+            Some(Decoded::Discarded { error, .. }) => {
+                panic!("the COBS decoder discarded a frame as {error:?}")
+            }
             None => {}
         }
     }

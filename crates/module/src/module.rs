@@ -204,15 +204,13 @@ impl Module {
                 }
                 Some(Decoded::Discarded { error, head }) => {
                     let counters = &mut self.state.counters;
-                    let code = match error {
-                        cobs::FrameError::TooLong => {
-                            count(&mut counters.too_long);
-                            ErrorCode::FrameTooLong
-                        }
-                        cobs::FrameError::Malformed => {
-                            count(&mut counters.malformed);
-                            ErrorCode::Malformed
-                        }
+                    // The decoder reports a frame too long or a broken COBS structure.
+                    let code = if error == cobs::FrameError::TooLong {
+                        count(&mut counters.too_long);
+                        ErrorCode::FrameTooLong
+                    } else {
+                        count(&mut counters.malformed);
+                        ErrorCode::Malformed
                     };
                     match *head {
                         [seq, op, ..] => {

@@ -4,6 +4,11 @@
 //! A COBS-encoded frame contains no `0x00` byte, so `0x00` delimits frames on the serial line.
 //! The overhead is one byte per started block of 254 data bytes.
 
+// The crate's one error of each kind, re-exported here, where the encoder and the decoder return
+// them.
+pub use crate::frame::FrameError;
+pub use crate::wire::BufferTooSmall;
+
 /// The frame delimiter on the UART.
 pub const DELIMITER: u8 = 0x00;
 
@@ -65,37 +70,7 @@ pub fn encode_into(raw: &[u8], out: &mut [u8]) -> Result<usize, BufferTooSmall> 
     Ok(written)
 }
 
-/// The output buffer cannot hold the encoded frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct BufferTooSmall;
 
-impl core::fmt::Display for BufferTooSmall {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str("output buffer too small for the encoded frame")
-    }
-}
-
-impl core::error::Error for BufferTooSmall {}
-
-/// Why a received frame was thrown away.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameError {
-    /// More decoded bytes arrived than the receive buffer holds (protocol §1.4).
-    TooLong,
-    /// The COBS structure was broken: a block ended early at a delimiter.
-    Malformed,
-}
-
-impl core::fmt::Display for FrameError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(match self {
-            Self::TooLong => "frame longer than the receive buffer",
-            Self::Malformed => "broken COBS structure",
-        })
-    }
-}
-
-impl core::error::Error for FrameError {}
 
 /// What one byte fed to the [`Decoder`] completed.
 #[derive(Debug, PartialEq, Eq)]

@@ -39,9 +39,16 @@ pub const RESPONSE_BIT: u8 = 0x80;
 /// 1 … 255 for requests.
 pub const EVENT_SEQ: u8 = 0;
 
-/// Why a received frame could not be used.
+/// Why a received frame could not be used: thrown away while it was decoded from COBS
+/// ([`cobs::Decoder`](crate::cobs::Decoder): [`TooLong`](Self::TooLong),
+/// [`Malformed`](Self::Malformed)), or refused as a frame once decoded
+/// ([`Frame::new_checked`], [`ResponseFrame::parse`]: the others).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameError {
+    /// More decoded bytes arrived than the receive buffer holds (protocol §1.4).
+    TooLong,
+    /// The COBS structure was broken: a block ended early at a delimiter.
+    Malformed,
     /// Shorter than a header plus CRC.
     TooShort,
     /// The CRC does not match.
@@ -53,6 +60,8 @@ pub enum FrameError {
 impl core::fmt::Display for FrameError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {
+            Self::TooLong => "frame longer than the receive buffer",
+            Self::Malformed => "broken COBS structure",
             Self::TooShort => "frame too short",
             Self::BadCrc => "frame CRC mismatch",
             Self::WrongDirection => "frame of the wrong direction",

@@ -192,7 +192,7 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// The output buffer is too small for the message.
+/// The output buffer is too small for the message or the encoded frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BufferTooSmall;
 
