@@ -70,8 +70,6 @@ pub fn encode_into(raw: &[u8], out: &mut [u8]) -> Result<usize, BufferTooSmall> 
     Ok(written)
 }
 
-
-
 /// What one byte fed to the [`Decoder`] completed.
 #[derive(Debug, PartialEq, Eq)]
 pub enum Decoded<'a> {
