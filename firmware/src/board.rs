@@ -116,6 +116,10 @@ impl Board for AvrBoard {
         crate::sine::FlashSine
     }
 
+    fn default_ramp_points(&self, out: &mut [u8]) {
+        crate::progmem::default_ramp_points(out);
+    }
+
     fn link(&mut self) -> &mut Uart {
         &mut self.uart
     }

@@ -19,6 +19,7 @@
 mod board;
 mod chip;
 mod clock;
+mod progmem;
 mod shared;
 mod sine;
 mod stepper;

@@ -150,6 +150,15 @@ pub trait Board: System + Sensors + Motors {
     fn bus(&mut self) -> &mut Self::Bus;
     /// The sine table.
     fn sine(&self) -> Self::Sine;
+
+    /// Copies the first bytes of [`DEFAULT_POINTS`](crate::motion::DEFAULT_POINTS) into `out`,
+    /// as many as it holds. The firmware keeps them in flash: as a constant they would be
+    /// copied into the AVR's SRAM at reset.
+    fn default_ramp_points(&self, out: &mut [u8]) {
+        for (to, from) in out.iter_mut().zip(crate::motion::DEFAULT_POINTS.0) {
+            *to = from;
+        }
+    }
 }
 
 /// Whether the millisecond clock `now_ms` has reached `deadline_ms` (wrapping: a deadline up to

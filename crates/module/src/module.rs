@@ -175,9 +175,9 @@ impl Module {
         state.reset_cause = reset_cause;
         state.started_ms = board.now_ms();
         board.select_power(None);
-        state.start_up(board);
-        state.state = ModuleState::Ready;
         let reply = &mut self.replies[0];
+        state.start_up(board, &mut reply.buffer);
+        state.state = ModuleState::Ready;
         let len = state.status(board, payload(&mut reply.buffer));
         reply.len =
             emr_proto::frame::finish_in_place(&mut reply.buffer, EVENT_SEQ, opcode::READY, len)

@@ -12,16 +12,17 @@ use crate::options::Options;
 
 impl State {
     /// The defaults, the EEPROM (polled: a reset may have caught it in a write cycle), the
-    /// images and the motors' drivers.
-    pub(crate) fn start_up<B: Board>(&mut self, board: &mut B) {
+    /// images and the motors' drivers. `scratch` (at least 48 bytes: a response buffer, unused
+    /// before the first response) holds the default ramp's points on their way to the axes.
+    pub(crate) fn start_up<B: Board>(&mut self, board: &mut B, scratch: &mut [u8]) {
         self.scan.config = crate::scan::DEFAULT_CONFIG;
         self.options = Options::DEFAULT;
         let present = Eeprom::new(board.bus()).is_present();
         self.flags = self.flags.with(StatusFlags::EEPROM_PRESENT, present);
         board.feed_watchdog();
         self.load_images(board);
-        let (points, count) = &motion::DEFAULT_POINTS;
-        let points = points.get(..4 * *count).unwrap_or(&[]);
+        let points = scratch.get_mut(..4 * motion::DEFAULT_POINTS.1).unwrap_or(&mut []);
+        board.default_ramp_points(points);
         for motor in MOTORS {
             let _ = configure_axis(board, motor, &motion::DEFAULT_RAMP, points);
             board.set_driver(motor, DriverLines::OFF);
