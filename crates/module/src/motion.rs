@@ -48,7 +48,7 @@ const _: () = assert!(HEAD_FULL_STEPS_PER_REV == 6400);
 /// The ramp a motor starts with (and returns to when the start-up variables hold none).
 ///
 /// For the seed's head (a 3.6° hybrid stepper behind 1:64, run from 12 V through a chopper):
-/// 400 steps/s start-stop (22.5°/s of the head), 2000 steps/s cruise (112.5°/s), 10,000
+/// 500 steps/s start-stop (28.1°/s of the head), 2500 steps/s cruise (140.6°/s), 20,000
 /// steps/s². `docs/motion.md` explains how to choose them for another motor.
 pub const DEFAULT_RAMP: RampConfig = RampConfig {
     profile: RampProfile::Linear,
