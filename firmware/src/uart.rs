@@ -16,7 +16,9 @@ use crate::shared::Shared;
 /// little; a flood beyond it is counted as overruns (protocol §4.4) and the frame discarded.
 pub const RX_CAPACITY: usize = 48;
 
-/// The receive ring and the overrun count.
+/// The receive ring and the overrun count (`repr(C)`: a fixed layout, which
+/// `cargo run -p emr-tests --bin loop_holds` reads in the simulator).
+#[repr(C)]
 struct Ring {
     bytes: [u8; RX_CAPACITY],
     /// Index of the oldest byte.

@@ -1,7 +1,8 @@
 //! Bad bytes on the UART (`docs/reliability.md`): garbage, truncated, oversized and bad-CRC
-//! frames, also while a scan runs (all but the oversized ones there: protocol §1.4). Each is
-//! counted in `f`, the next valid request is answered correctly, and the scan completes with
-//! all its samples. On the host build of the module and on the firmware in simavr.
+//! frames, also while a scan runs (the oversized ones there only while it measures, not while
+//! its map is stored: protocol §1.4). Each is counted in `f`, the next valid request is
+//! answered correctly, and the scan completes with all its samples. On the host build of the
+//! module and on the firmware in simavr.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
@@ -104,26 +105,48 @@ const MAP_STORING_MS: u64 = 400;
 #[test]
 fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
     for backend in backends() {
-        let name = backend_name(&backend);
+        // The scan's timeline shifted against the bytes' (the module's holds and the rounds).
+        for shift_ms in [0, 7, 13, 22, 30] {
+            bad_frames_during_a_scan(&backend, shift_ms);
+        }
+    }
+}
+
+fn bad_frames_during_a_scan(backend: &emr_host::sim::Backend, shift_ms: u64) {
+    {
+        let name = &format!("{}, shifted {shift_ms} ms", backend_name(backend));
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let mut board = boot(&backend);
+        let mut board = boot(backend);
+        board.run_ms(shift_ms);
         board.outcome(Request::SetScanConfig(short_scan())).unwrap();
+        // A first scan, undisturbed, says how long the scan measures.
         board.outcome(Request::Scan).unwrap();
+        // Requests answered so far: the configuration, two starts, the statuses.
+        let mut good = 5u16;
+        while board.status().state == ModuleState::Scanning {
+            good += 1;
+            board.run_ms(100);
+        }
+        let measuring_ms = u64::from(board.status().scan_ms);
+        board.outcome(Request::Scan).unwrap();
+        let started_ms = board.now_ms();
         let mut sent = Vec::new();
-        let mut good = 2u16;
         let mut rounds = 0;
+        let mut oversized_rounds = 0;
         loop {
             good += 1;
             if board.status().state != ModuleState::Scanning {
                 break;
             }
-            // A frame longer than the 48-byte receive ring may be cut while a scan runs
-            // (protocol §1.4): the module's loop and its interrupts are held for milliseconds at
-            // times that move with the scan's timeline (with this test's timeline shifted by
-            // 0–30 ms, 3 of 7 firmware runs lost 4–7 bytes of it). The oversized frame is
-            // answered `FrameTooLong` at rest (`boot.rs`, `dispatch.rs`); here it is left out.
+            // A frame longer than the 48-byte receive ring is cut if it arrives while the
+            // scan's map is stored after its last sample (the loop is held for 0.2 s there:
+            // protocol §1.4). Its longest form takes 18 ms on the wire; the scan measures from
+            // after the head's move to its start, so until `measuring_ms` after the scan's
+            // answer it is still measuring.
+            let oversized_fits = board.now_ms() - started_ms + 30 < measuring_ms;
+            oversized_rounds += u32::from(oversized_fits);
             for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
-                if bytes.len() > RX_CAPACITY {
+                if bytes.len() > RX_CAPACITY && !oversized_fits {
                     continue;
                 }
                 sent.extend_from_slice(&bytes);
@@ -143,6 +166,7 @@ fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
             board.run_ms(100);
         }
         assert!(rounds >= 5, "{name}: only {rounds} rounds during the scan");
+        assert!(oversized_rounds >= 5, "{name}: oversized frames in {oversized_rounds} rounds");
         let status = board.status();
         good += 1;
         assert_eq!(status.scan_points, short_scan().points(), "{name}: {status:?}");

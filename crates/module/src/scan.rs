@@ -672,7 +672,7 @@ impl State {
                     if due {
                         // One reading per measurement (each a burst's median against
                         // spikes); their mean is the angle's sample.
-                        let reading = self.raw_reading_with(board, SensorId::HEAD, BURST);
+                        let reading = self.raw_reading_with(board, SensorId::HEAD, BURST, 0);
                         let angle = &mut self.scan.angle;
                         angle.taken += 1;
                         if let Ok((raw, noisy)) = reading {
@@ -753,7 +753,7 @@ impl State {
                 let centre = if index == 0 { position - lag_steps } else { self.scan.centre_steps };
                 self.scan.centre_steps = position - delay_steps;
                 let angle = motion::head_cdeg_from_steps(centre, half).unwrap_or(0);
-                let reading = self.raw_reading_with(board, SensorId::HEAD, samples);
+                let reading = self.raw_reading_with(board, SensorId::HEAD, samples, 0);
                 if !self.store_sample(board, index, angle, reading) {
                     self.abort_scan(board, ScanEnd::Fault(FaultSource::Eeprom));
                     return;

@@ -174,17 +174,23 @@ impl State {
         warm_up_ms(self.images.model_of(sensor.number()))
     }
 
-    /// The median of `samples` conversions of `sensor` once its output is valid, and whether a
-    /// spike was rejected; a reading at a rail may latch the input faulty (`check_rails`).
+    /// The median of `samples` conversions of `sensor` once its output is valid (`warm_up_ms`
+    /// after its power-on), and whether a spike was rejected; a reading at a rail may latch the
+    /// input faulty (`check_rails`).
+    ///
+    /// A running scan passes 0: it times its readings itself, after the measurements' results
+    /// (docs/scanning.md), and a wait here would hold the main loop and the UART's receive ring
+    /// (the first reading of a point with a timed cycle is due after 46 ms, where the data
+    /// sheet's warm-up of the 38.3 ms class is 53 ms).
     #[inline(never)]
     pub(crate) fn raw_reading_with<B: Board>(
         &mut self,
         board: &mut B,
         sensor: SensorId,
         samples: u8,
+        warm_up_ms: u16,
     ) -> Result<(u16, bool), ErrorReply> {
-        let warm_up = self.warm_up_of(sensor);
-        self.supply.ready(board, sensor.number(), warm_up);
+        self.supply.ready(board, sensor.number(), warm_up_ms);
         let mut readings = 0;
         loop {
             let reading = median(board, sensor.number(), samples).map_err(|error| match error {
@@ -283,7 +289,8 @@ impl State {
         board: &mut B,
         sensor: SensorId,
     ) -> Result<u16, ErrorReply> {
-        self.raw_reading_with(board, sensor, READ_SAMPLES).map(|(raw, _)| raw)
+        let warm_up = self.warm_up_of(sensor);
+        self.raw_reading_with(board, sensor, READ_SAMPLES, warm_up).map(|(raw, _)| raw)
     }
 
     /// `b n`: the distance of `sensor` through its network (protocol §4.2).
@@ -293,7 +300,8 @@ impl State {
         board: &mut B,
         sensor: SensorId,
     ) -> Result<Distance, ErrorReply> {
-        let (raw, noisy) = self.raw_reading_with(board, sensor, READ_SAMPLES)?;
+        let warm_up = self.warm_up_of(sensor);
+        let (raw, noisy) = self.raw_reading_with(board, sensor, READ_SAMPLES, warm_up)?;
         // A faulty input gives no distance: the reading, flagged (protocol §4.4).
         if self.is_faulty(sensor.number()) {
             return Ok(Distance {
