@@ -70,26 +70,57 @@ impl<T: SineTable> Rasteriser<T> {
         let left = usize::from(total_bytes.saturating_sub(offset_bytes));
         let Some(chunk) = out.get_mut(..left.min(out.len())) else { return 0 };
         chunk.fill(0);
+        for sample in samples {
+            self.stream_sample(kind, sample, offset_bytes, chunk);
+        }
+        chunk.len()
+    }
+
+    /// Adds one reading to `chunk`, the bytes from `offset_bytes` of the packed grid of `kind`
+    /// (as many as `chunk` holds; the caller cuts it at the grid's end and zeroes it before
+    /// the first reading): [`Rasteriser::stream`] one reading at a time, for a caller that
+    /// spreads the readings over several calls (the module, over turns of its main loop).
+    ///
+    /// ```
+    /// use emr_localmap::{GridKind, Rasteriser, Sample};
+    ///
+    /// let rasteriser = Rasteriser::try_new(800, 25)?;
+    /// let samples = [Sample::new(-4500, 300), Sample::new(0, 400), Sample::no_return(4500)];
+    /// let (mut whole, mut parts) = ([0u8; 48], [0u8; 48]);
+    /// let len = rasteriser.stream(GridKind::Occupancy, samples, 48, &mut whole);
+    /// for sample in samples {
+    ///     rasteriser.stream_sample(GridKind::Occupancy, sample, 48, &mut parts[..len]);
+    /// }
+    /// assert_eq!(whole, parts);
+    /// # Ok::<(), emr_localmap::GridError>(())
+    /// ```
+    pub fn stream_sample(
+        &self,
+        kind: GridKind,
+        sample: Sample,
+        offset_bytes: u16,
+        chunk: &mut [u8],
+    ) {
         let cells_per_byte: u16 = match kind {
             GridKind::Occupancy => 8,
             GridKind::Ternary => 4,
         };
-        // The chunk is not empty only if `offset_bytes` lies inside the grid (at most 8 128
-        // bytes of a 1-bit grid, 16 256 of a 2-bit one): the first cell is below 2^16.
+        // Cells of a chunk inside the grid (at most 8 128 bytes of a 1-bit grid, 16 256 of a
+        // 2-bit one) lie below 2^16; past the grid's end nothing is marked.
         let first_cell = offset_bytes.wrapping_mul(cells_per_byte);
-        for sample in samples {
-            let beam = self.beam(sample.angle_cdeg, sample.range_mm);
-            let end = beam.cells.end();
-            if kind == GridKind::Ternary {
-                for cell in beam.cells {
-                    self.mark(kind, cell, CellState::Free, first_cell, chunk);
-                }
-            }
-            if beam.hit {
-                self.mark(kind, end, CellState::Occupied, first_cell, chunk);
+        if offset_bytes >= self.byte_len(kind) {
+            return;
+        }
+        let beam = self.beam(sample.angle_cdeg, sample.range_mm);
+        let end = beam.cells.end();
+        if kind == GridKind::Ternary {
+            for cell in beam.cells {
+                self.mark(kind, cell, CellState::Free, first_cell, chunk);
             }
         }
-        chunk.len()
+        if beam.hit {
+            self.mark(kind, end, CellState::Occupied, first_cell, chunk);
+        }
     }
 
     /// Raises `cell` to `state` in `chunk`, the packed bytes of `kind` from cell `first_cell`

@@ -30,6 +30,7 @@
 use emr_eeprom::{EepromRead, EepromWrite};
 use emr_localmap::{GridKind as MapKind, Rasteriser, Sample, SineTable};
 use emr_mlp::Output;
+use emr_proto::crc::Crc16;
 use emr_proto::request::opcode;
 use emr_proto::{
     ErrorCode, ErrorReply, FaultSource, GridKind, MAX_PAYLOAD, MotorCommand, MotorId, PowerCommand,
@@ -177,6 +178,19 @@ pub enum Phase {
         /// The next sample.
         index: u16,
     },
+    /// After the last sample: the one-bit map is stored into the EEPROM's map region, one
+    /// sample per turn of the main loop (so that the loop keeps answering and draining the
+    /// UART): the 32-byte chunk at `offset` is being drawn, `sample` the next stored sample to
+    /// add to it ([`Scan::stored`] when it is complete and due to be written), `crc` the map's
+    /// check sum up to the chunk.
+    Storing {
+        /// The chunk's first byte in the map.
+        offset: u16,
+        /// The next sample to draw into the chunk.
+        sample: u16,
+        /// The check sum of the chunks before it.
+        crc: Crc16,
+    },
     /// Turning back to the start angle after the last sample.
     Returning,
 }
@@ -189,7 +203,11 @@ impl Phase {
             Self::Moving { index }
             | Self::Measuring { index, .. }
             | Self::Sweeping { index, .. } => index,
-            Self::Idle | Self::ToStart | Self::Timing { .. } | Self::Returning => 0,
+            Self::Idle
+            | Self::ToStart
+            | Self::Timing { .. }
+            | Self::Storing { .. }
+            | Self::Returning => 0,
         }
     }
 }
@@ -275,10 +293,10 @@ impl Scan {
         self.phase != Phase::Idle
     }
 
-    /// Whether a scan is taking its samples (running, and not yet on its way back).
+    /// Whether a scan is taking its samples (running, its map not yet being stored).
     #[must_use]
     pub fn acquiring(&self) -> bool {
-        !matches!(self.phase, Phase::Idle | Phase::Returning)
+        !matches!(self.phase, Phase::Idle | Phase::Storing { .. } | Phase::Returning)
     }
 
     /// The angle of point `index` of the running scan, hundredths of a degree.
@@ -288,42 +306,22 @@ impl Scan {
     }
 }
 
-/// The samples of a stored scan, read one by one from the EEPROM (for rasterising), each
-/// range from the head's axis: the sensor's range plus its face's offset from the axis.
-pub struct StoredSamples<'a, E: EepromRead> {
-    eeprom: &'a mut E,
-    next: u16,
-    count: u16,
-    offset_mm: u16,
-    /// A read failed: the samples after it are missing.
-    pub failed: bool,
-}
-
-impl<'a, E: EepromRead> StoredSamples<'a, E> {
-    /// The first `count` stored samples, the sensor's face `offset_mm` from the axis.
-    pub fn new(eeprom: &'a mut E, count: u16, offset_mm: u8) -> Self {
-        Self { eeprom, next: 0, count, offset_mm: u16::from(offset_mm), failed: false }
-    }
-}
-
-impl<E: EepromRead> Iterator for StoredSamples<'_, E> {
-    type Item = Sample;
-
-    fn next(&mut self) -> Option<Sample> {
-        if self.next >= self.count || self.failed {
-            return None;
-        }
-        let mut bytes = [0u8; RangeSample::LEN];
-        if self.eeprom.read(sample_address(self.next), &mut bytes).is_err() {
-            self.failed = true;
-            return None;
-        }
-        self.next += 1;
-        let sample = RangeSample::from_bytes(bytes);
-        // Beyond the map's reach when it passes the sensor's maximum range (not drawn).
-        let range_mm = sample.axis_range_mm(self.offset_mm);
-        Some(Sample { angle_cdeg: sample.angle_cdeg, range_mm })
-    }
+/// Stored sample `index` as the local map takes it (for rasterising): its range from the head's
+/// axis, the sensor's range plus its face's `offset_mm` from the axis (a range beyond the
+/// sensor's maximum is past the map's reach and not drawn).
+///
+/// # Errors
+/// The EEPROM's, when the read fails.
+pub fn stored_sample<E: EepromRead>(
+    eeprom: &mut E,
+    index: u16,
+    offset_mm: u8,
+) -> Result<Sample, E::Error> {
+    let mut bytes = [0u8; RangeSample::LEN];
+    eeprom.read(sample_address(index), &mut bytes)?;
+    let sample = RangeSample::from_bytes(bytes);
+    let range_mm = sample.axis_range_mm(u16::from(offset_mm));
+    Ok(Sample { angle_cdeg: sample.angle_cdeg, range_mm })
 }
 
 /// The requests a running scan does not refuse as busy (protocol §3.1).
@@ -768,6 +766,9 @@ impl State {
             }
             #[cfg(not(feature = "continuous"))]
             Phase::Sweeping { .. } => return,
+            Phase::Storing { offset, sample, crc } => {
+                return self.store_step(board, offset, sample, crc);
+            }
             Phase::Returning if standing => {
                 self.restore_ramp(board);
                 Phase::Idle
@@ -910,12 +911,34 @@ impl State {
         self.scan.last_ms = board.now_ms().wrapping_sub(self.scan.started_ms);
         self.supply.select(board, None);
         self.scan.sequence = self.scan.sequence.wrapping_add(1);
-        self.scan.available = self.store_map(board).is_ok();
-        if !self.scan.available {
+        Phase::Storing { offset: 0, sample: 0, crc: Crc16::new() }
+    }
+
+    /// One turn's part of storing the map ([`Phase::Storing`]): parts until the millisecond
+    /// clock moves on (one sample's read from the EEPROM is about 0.8 ms on the firmware, so
+    /// the loop is held for 2 ms at most, and for a chunk's page write). Once the map is
+    /// stored, or the EEPROM failed, the head turns back to zero.
+    fn store_step<B: Board>(&mut self, board: &mut B, offset: u16, sample: u16, crc: Crc16) {
+        let began = board.now_ms();
+        let mut part = (offset, sample, crc);
+        let done = loop {
+            board.feed_watchdog();
+            match self.store_map(board, part.0, part.1, part.2) {
+                Ok(Some(next)) if board.now_ms() == began => part = next,
+                Ok(Some((offset, sample, crc))) => {
+                    self.scan.phase = Phase::Storing { offset, sample, crc };
+                    return;
+                }
+                Ok(None) => break true,
+                Err(_) => break false,
+            }
+        };
+        self.scan.available = done;
+        if !done {
             self.end_without_data(ScanEnd::Fault(FaultSource::Eeprom), self.scan.stored);
         }
         self.turn_head(board, 0);
-        Phase::Returning
+        self.scan.phase = Phase::Returning;
     }
 
     /// Records why the scan ends without data, and at which sample (protocol §4.3), and the
@@ -961,29 +984,39 @@ impl State {
     }
 
     /// Rasterises the stored samples into the EEPROM's map region, 32 bytes at a time, then the
-    /// header (`docs/eeprom.md` §6: grid first, so a header never describes a missing grid).
-    pub(crate) fn store_map<B: Board>(&mut self, board: &mut B) -> Result<(), ErrorReply> {
+    /// header (`docs/eeprom.md` §6: grid first, so a header never describes a missing grid):
+    /// the part of it at `offset` and `sample` ([`Phase::Storing`]), one sample drawn into the
+    /// chunk or the chunk written; the next part, or `None` once the header is written.
+    fn store_map<B: Board>(
+        &mut self,
+        board: &mut B,
+        offset: u16,
+        sample: u16,
+        mut crc: Crc16,
+    ) -> Result<Option<(u16, u16, Crc16)>, ErrorReply> {
         let config = self.scan.taken_with;
         let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
         let rasteriser =
             rasteriser(&config, max_range_mm(self.head_model()), board.sine()).ok_or(fault)?;
-        let total = rasteriser.byte_len(emr_localmap::GridKind::Occupancy);
-        let offset_mm = self.options.head_offset_mm;
-        let mut crc = emr_proto::crc::Crc16::new();
-        let chunk = &mut self.map_chunk;
-        let mut offset = 0u16;
-        while offset < total {
-            board.feed_watchdog();
-            let len = {
+        let total = rasteriser.byte_len(MapKind::Occupancy);
+        if offset < total {
+            let len = usize::from(total - offset).min(self.map_chunk.len());
+            let chunk = &mut self.map_chunk[..len];
+            if sample == 0 {
+                chunk.fill(0);
+            }
+            if sample < self.scan.stored {
                 let mut eeprom = Eeprom::new(board.bus());
-                let samples = StoredSamples::new(&mut eeprom, self.scan.stored, offset_mm);
-                rasteriser.stream(emr_localmap::GridKind::Occupancy, samples, offset, chunk)
-            };
-            crc.update(&chunk[..len]);
+                let reading = stored_sample(&mut eeprom, sample, self.options.head_offset_mm)
+                    .map_err(|_| fault)?;
+                rasteriser.stream_sample(MapKind::Occupancy, reading, offset, chunk);
+                return Ok(Some((offset, sample + 1, crc)));
+            }
+            crc.update(chunk);
             Eeprom::new(board.bus())
-                .write_page(emr_eeprom::layout::MAP_GRID + offset, &chunk[..len])
+                .write_page(emr_eeprom::layout::MAP_GRID + offset, chunk)
                 .map_err(|_| fault)?;
-            offset += 32;
+            return Ok(Some((offset + 32, 0, crc)));
         }
         let origin = rasteriser.origin_cell();
         let header = emr_eeprom::MapHeader {
@@ -1002,7 +1035,8 @@ impl State {
         // scan would serve an older scan's samples and map as its own.
         Eeprom::new(board.bus())
             .write_verified(emr_eeprom::layout::MAP_HEADER, &record)
-            .map_err(|_| fault)
+            .map_err(|_| fault)?;
+        Ok(None)
     }
 
     /// `NoData` for `r` and `g` without a stored scan: the detail byte says how the last scan
