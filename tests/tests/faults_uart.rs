@@ -1,13 +1,13 @@
 //! Bad bytes on the UART (`docs/reliability.md`): garbage, truncated, oversized and bad-CRC
-//! frames, also while a scan runs (the oversized ones there only while it measures, not while
-//! its map is stored: protocol §1.4). Each is counted in `f`, the next valid request is
-//! answered correctly, and the scan completes with all its samples. On the host build of the
-//! module and on the firmware in simavr.
+//! frames, also while a scan runs and while it stores its map. Each is counted in `f`, the next
+//! valid request is answered correctly and at once, and the scan completes with all its
+//! samples. On the host build of the module and on the firmware in simavr (whose EEPROM's
+//! write cycle is three polls: on the chip, up to 5 ms, a frame longer than the receive ring
+//! may still be cut during a page write, protocol §1.4).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code; a failure is a failed test.
 
 use emr_host::sim::SimConfig;
-use emr_host::sim::native::RX_CAPACITY;
 use emr_proto::cobs::{Decoded, Decoder, FrameError};
 use emr_proto::crc::crc16;
 use emr_proto::{
@@ -97,10 +97,13 @@ fn bad_frames(rng: &mut ChaCha8Rng, seq: u8) -> Vec<(Vec<u8>, Option<ErrorCode>)
     ]
 }
 
-/// The longest a request waits while a scan runs: the one-bit map is rasterised into the EEPROM
-/// after the last sample, in one go (docs/scanning.md), about 0.22 s for [`short_scan`]'s 11
-/// samples on the ATmega328P in simavr; a request that comes meanwhile is answered after it.
-const MAP_STORING_MS: u64 = 400;
+/// The longest a bad frame's answer may take while a scan runs, its map's storing included:
+/// the frame's own time on the wire (up to 18 ms for the longest) and a part of the module's
+/// work at most (a reading's burst, a chunk's page write: under 8 ms). The module stores the
+/// map a part at a time between its loop's turns (docs/scanning.md); when it stored it in one
+/// go, a request waited for the whole map (0.22 s for [`short_scan`]'s 11 samples on the
+/// ATmega328P).
+const ANSWER_MS: u64 = 60;
 
 #[test]
 fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
@@ -132,28 +135,21 @@ fn bad_frames_during_a_scan(backend: &emr_host::sim::Backend, shift_ms: u64) {
         let started_ms = board.now_ms();
         let mut sent = Vec::new();
         let mut rounds = 0;
-        let mut oversized_rounds = 0;
+        let mut storing_rounds = 0;
         loop {
             good += 1;
             if board.status().state != ModuleState::Scanning {
                 break;
             }
-            // A frame longer than the 48-byte receive ring is cut if it arrives while the
-            // scan's map is stored after its last sample (the loop is held for 0.2 s there:
-            // protocol §1.4). Its longest form takes 18 ms on the wire; the scan measures from
-            // after the head's move to its start, so until `measuring_ms` after the scan's
-            // answer it is still measuring.
-            let oversized_fits = board.now_ms() - started_ms + 30 < measuring_ms;
-            oversized_rounds += u32::from(oversized_fits);
+            // Rounds after the scan's measuring time (it counts from after the head's move to
+            // its start) fall into the map's storing.
+            storing_rounds += u32::from(board.now_ms() - started_ms > measuring_ms);
             for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
-                if bytes.len() > RX_CAPACITY && !oversized_fits {
-                    continue;
-                }
                 sent.extend_from_slice(&bytes);
                 board.send_bytes(&bytes);
                 if let Some(code) = answer {
-                    // At the latest once the map is stored, should it come meanwhile.
-                    let frame = board.response_to(0x70 + rounds, MAP_STORING_MS);
+                    // At once, while the map is stored too.
+                    let frame = board.response_to(0x70 + rounds, ANSWER_MS);
                     let outcome = ResponseFrame::parse(&frame).unwrap().outcome;
                     assert_eq!(outcome.map_err(|e| e.code).err(), Some(code), "{name}");
                 }
@@ -163,10 +159,10 @@ fn bad_frames_during_a_scan(backend: &emr_host::sim::Backend, shift_ms: u64) {
                 assert_eq!(status.protocol_version, emr_proto::PROTOCOL_VERSION, "{name}");
             }
             rounds += 1;
-            board.run_ms(100);
+            board.run_ms(40);
         }
         assert!(rounds >= 5, "{name}: only {rounds} rounds during the scan");
-        assert!(oversized_rounds >= 5, "{name}: oversized frames in {oversized_rounds} rounds");
+        assert!(storing_rounds >= 3, "{name}: {storing_rounds} rounds while the map was stored");
         let status = board.status();
         good += 1;
         assert_eq!(status.scan_points, short_scan().points(), "{name}: {status:?}");
