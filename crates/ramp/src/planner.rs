@@ -140,12 +140,15 @@ enum Phase {
 pub struct Planner<const POINTS: usize = 12> {
     /// The current part's per-step action.
     phase: Phase,
-    /// The cached segment `i`: `k_i <= j <= k_{i+1}`.
+    /// The cached segment `i`: `k_i <= j <= k_{i+1}` (at rest after a setup: `u8::MAX`, before
+    /// segment 0, with `k_{i+1} = 0`).
     segment: u8,
     direction: Direction,
-    /// Whether the direction reverses when the braking part ends.
-    reverse: bool,
-    /// Steps left in the current part (a cruise runs in chunks of at most `u16::MAX`).
+    /// The parts of the plan still to come after the current one ([`REVERSE`],
+    /// [`ACCELERATE`], [`CRUISE`]); a deceleration to 0 always closes the plan.
+    pending: u8,
+    /// Steps left in the current part; cruising, in its current run of at most 2^16 steps (0
+    /// standing for 2^16 after the first run).
     phase_left: u16,
     /// The ramp index `j`.
     level: u16,
@@ -171,18 +174,25 @@ pub struct Planner<const POINTS: usize = 12> {
     start_interval: u16,
     /// `c_0`.
     cruise_interval: u16,
-    /// Acceleration steps of the plan not yet started.
+    /// The steps of the pending acceleration.
     accelerate_steps: u16,
-    /// Deceleration steps of the plan not yet started.
-    decelerate_steps: u16,
+    /// The pending cruise's length mod 2^16 (0 standing for 2^16): its first run.
+    cruise_first: u16,
+    /// Further runs of 2^16 steps of the cruise (pending or running).
+    cruise_runs: u16,
     /// Index of the last support point (`count − 1`).
     last_point: u8,
-    /// Cruise steps of the plan not yet started.
-    cruise_steps: u32,
     target: i32,
     timer_hz: u32,
     segments: [Segment; POINTS],
 }
+
+/// [`Planner::pending`]: the direction reverses when the current part (a brake) ends.
+const REVERSE: u8 = 1;
+/// [`Planner::pending`]: an acceleration of [`Planner::accelerate_steps`] follows.
+const ACCELERATE: u8 = 2;
+/// [`Planner::pending`]: a cruise follows (after the acceleration, if one is pending).
+const CRUISE: u8 = 4;
 
 /// The low 16 bits of `value`.
 fn low_bits(value: u32) -> u16 {
@@ -237,7 +247,7 @@ impl<const POINTS: usize> Planner<POINTS> {
         phase: Phase::Rest,
         segment: 0,
         direction: Direction::Forward,
-        reverse: false,
+        pending: 0,
         phase_left: 0,
         level: 0,
         error: 0,
@@ -252,9 +262,9 @@ impl<const POINTS: usize> Planner<POINTS> {
         start_interval: 0,
         cruise_interval: 0,
         accelerate_steps: 0,
-        decelerate_steps: 0,
+        cruise_first: 0,
+        cruise_runs: 0,
         last_point: 0,
-        cruise_steps: 0,
         target: 0,
         timer_hz: 0,
         segments: [Segment { start: 0, quotient: 0, remainder: 0 }; POINTS],
@@ -304,36 +314,31 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// Puts a planner with a freshly built table at rest at position 0.
     const fn install(&mut self, ends: crate::table::Ends, timer_hz: u32) {
-        // build() writes the points 0 ..= last_point < POINTS; segment 0 is cached for the walk
-        // (a flat table caches an empty one), with the accumulator at 0.
-        let last_index = ends.last_point as usize;
-        let first = self.segments[0];
-        let last = if last_index < POINTS { self.segments[last_index].start } else { 0 };
-        let first_end =
-            if last_index > 0 && POINTS > 1 { self.segments[1].start } else { first.start };
+        self.start_interval = ends.start_interval;
+        self.interval = ends.start_interval;
+        self.cruise_interval = ends.cruise_interval;
+        self.last_point = ends.last_point;
+        self.level_cap = ends.ramp_steps;
+        self.timer_hz = timer_hz;
         self.phase = Phase::Rest;
-        self.segment = 0;
         self.direction = Direction::Forward;
-        self.reverse = false;
+        self.pending = 0;
         self.phase_left = 0;
         self.level = 0;
         self.error = 0;
-        self.interval = ends.start_interval;
         self.last_interval = 0;
-        self.quotient = first.quotient;
-        self.remainder = first.remainder;
-        self.headroom = first_end.wrapping_sub(first.remainder);
-        self.segment_start = 0;
-        self.segment_end = first_end;
-        self.level_cap = last;
-        self.start_interval = ends.start_interval;
-        self.cruise_interval = ends.cruise_interval;
         self.accelerate_steps = 0;
-        self.decelerate_steps = 0;
-        self.last_point = ends.last_point;
-        self.cruise_steps = 0;
+        self.cruise_first = 0;
+        self.cruise_runs = 0;
         self.target = 0;
-        self.timer_hz = timer_hz;
+        // The cache stands before segment 0, ending at j = 0: the first step up moves it to
+        // segment 0 (a flat table is never walked).
+        self.segment = u8::MAX;
+        self.quotient = 0;
+        self.remainder = 0;
+        self.headroom = 0;
+        self.segment_start = 0;
+        self.segment_end = 0;
     }
 
     fn segment_at(&self, index: usize) -> Segment {
@@ -395,7 +400,14 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     #[inline(never)]
     fn cruise_step(&mut self) -> Option<Step> {
-        self.finish(self.interval)
+        let interval = self.interval;
+        self.last_interval = interval;
+        let step = Step { interval_ticks: interval, direction: self.direction };
+        self.phase_left = self.phase_left.wrapping_sub(1);
+        if self.phase_left == 0 {
+            return self.advance_after(step);
+        }
+        Some(step)
     }
 
     #[inline(never)]
@@ -424,28 +436,31 @@ impl<const POINTS: usize> Planner<POINTS> {
         Some(step)
     }
 
-    /// Starts the next non-empty part of the plan (reversing after a brake if planned). The
-    /// parts are used up in order, so the first non-empty count is the next part.
+    /// After a run of the cruise, starts its next run (`phase_left` is 0, so 2^16 steps) if it
+    /// has one; else starts the first of the pending parts (reversing first after a brake if
+    /// planned), or else the deceleration to 0 (`j` steps), or the rest at `j = 0`.
     #[inline(always)]
     fn advance(&mut self) {
-        if self.reverse {
-            self.reverse = false;
+        if self.phase == Phase::Cruise && self.cruise_runs != 0 {
+            self.cruise_runs = self.cruise_runs.wrapping_sub(1);
+            return;
+        }
+        let pending = self.pending;
+        if pending & REVERSE != 0 {
             self.direction = self.direction.reversed();
         }
-        if self.accelerate_steps != 0 {
+        self.pending = pending & CRUISE;
+        if pending & ACCELERATE != 0 {
             self.phase = Phase::Accelerate;
-            self.phase_left = core::mem::take(&mut self.accelerate_steps);
-        } else if self.cruise_steps != 0 {
-            // A long cruise runs in chunks of at most u16::MAX steps.
-            let chunk = u16::try_from(self.cruise_steps).unwrap_or(u16::MAX);
-            self.cruise_steps = self.cruise_steps.wrapping_sub(u32::from(chunk));
+            self.phase_left = self.accelerate_steps;
+        } else if pending & CRUISE != 0 {
+            self.pending = 0;
             self.phase = Phase::Cruise;
-            self.phase_left = chunk;
-        } else if self.decelerate_steps != 0 {
-            self.phase = Phase::Decelerate;
-            self.phase_left = core::mem::take(&mut self.decelerate_steps);
+            self.phase_left = self.cruise_first;
         } else {
-            self.phase = Phase::Rest;
+            // To 0 (at rest `phase_left` is 0, like the steps of the part).
+            self.phase = if self.level != 0 { Phase::Decelerate } else { Phase::Rest };
+            self.phase_left = self.level;
         }
     }
 
@@ -453,13 +468,34 @@ impl<const POINTS: usize> Planner<POINTS> {
     /// plan.
     #[inline(never)]
     fn remaining(&self) -> i32 {
-        // Every count is below 2^31 for targets within i32::MAX (so the cruise count's bits read
-        // as i32 are its value), and wrapping is exact.
-        let later = i32::from(self.accelerate_steps)
-            .wrapping_add(i32::from_ne_bytes(self.cruise_steps.to_ne_bytes()))
-            .wrapping_add(i32::from(self.decelerate_steps));
-        let current = i32::from(self.phase_left);
-        if self.reverse {
+        // Every count is below 2^31 for targets within i32::MAX, and wrapping is exact.
+        let level = i32::from(self.level);
+        let left = i32::from(self.phase_left);
+        let pending = self.pending;
+        let cruising = self.phase == Phase::Cruise;
+        // The steps of the current part (accelerating or decelerating) and the ramp index where
+        // it ends.
+        let (current, end) = match self.phase {
+            Phase::Accelerate => (left, level.wrapping_add(left)),
+            Phase::Decelerate | Phase::Rest => (left, level.wrapping_sub(left)),
+            Phase::Cruise => (0, level),
+        };
+        // Then the cruise (running or pending: a run of `first` steps, 0 standing for 2^16,
+        // and 2^16 for each further run), the pending acceleration a and the deceleration from
+        // end + a.
+        let mut later = end;
+        if cruising || pending & CRUISE != 0 {
+            let first = if cruising { self.phase_left } else { self.cruise_first };
+            later = later
+                .wrapping_add(i32::from(self.cruise_runs).wrapping_shl(16))
+                .wrapping_add(i32::from(first.wrapping_sub(1)))
+                .wrapping_add(1);
+        }
+        if pending & ACCELERATE != 0 {
+            let accelerate = i32::from(self.accelerate_steps);
+            later = later.wrapping_add(accelerate).wrapping_add(accelerate);
+        }
+        if pending & REVERSE != 0 {
             // Still braking towards the turning point: the later parts come back.
             current.wrapping_sub(later)
         } else {
@@ -473,14 +509,16 @@ impl<const POINTS: usize> Planner<POINTS> {
     fn plan(&mut self, remaining: i32) {
         let level = self.level;
         let mut margin = remaining.wrapping_sub(i32::from(level));
-        self.reverse = false;
+        let mut pending = 0;
         // The ramp index the accelerate-cruise-decelerate parts start from.
         let mut base = level;
         let braking = level != 0 && (margin <= 0 || level > self.level_cap);
         if braking {
             // Brake first: to a stop (then reverse if the target is behind), or down to the limit.
             if margin <= 0 {
-                self.reverse = margin != 0;
+                if margin != 0 {
+                    pending = REVERSE;
+                }
                 margin = margin.saturating_neg();
                 base = 0;
             } else {
@@ -499,13 +537,23 @@ impl<const POINTS: usize> Planner<POINTS> {
         // m >= 0 here, so its bits read as u32 are its value.
         let margin = u32::from_ne_bytes(margin.to_ne_bytes());
         let accelerate = low_bits((margin >> 1).min(u32::from(room)));
-        self.accelerate_steps = accelerate;
-        self.cruise_steps = margin.wrapping_sub(u32::from(accelerate) << 1);
-        self.decelerate_steps = base.wrapping_add(accelerate);
+        if accelerate != 0 {
+            pending |= ACCELERATE;
+            self.accelerate_steps = accelerate;
+        }
+        let cruise = margin.wrapping_sub(u32::from(accelerate) << 1);
+        if cruise != 0 {
+            pending |= CRUISE;
+            // A first run of cruise mod 2^16 (0: 2^16), then whole runs of 2^16.
+            self.cruise_first = low_bits(cruise);
+            self.cruise_runs = low_bits(cruise.wrapping_sub(1) >> 16);
+        }
+        self.pending = pending;
         if !braking {
-            // With m = 0 (and so j = 0) every part is empty: the planner rests. The per-step
-            // routine that starts the next part does it (its step is not used).
-            self.phase_left = 0;
+            // With m = 0 (and so j = 0) every part is empty: the planner rests. The routine
+            // that starts the next part after a step does it (the step is not used), from
+            // rest, so that no run of an old cruise goes on.
+            self.phase = Phase::Rest;
             let _ = self.advance_after(Step { interval_ticks: 0, direction: Direction::Forward });
         }
     }
@@ -575,11 +623,10 @@ impl<const POINTS: usize> Planner<POINTS> {
     }
 
     /// `j → j − 1`; the plan guarantees `j > 0`. Undoes [`step_up`](Self::step_up) exactly.
+    /// The cached segment has `k_i < j` before and `k_i <= j` after; at `k_i` (but 0) the
+    /// cache moves on to the previous segment, so that no step that ends a move also moves it.
     #[inline(always)]
     fn step_down(&mut self) {
-        if self.level == self.segment_start {
-            self.enter_previous_segment();
-        }
         self.interval = self.interval.wrapping_add(self.quotient);
         if self.error < self.remainder {
             self.error = self.error.wrapping_add(self.headroom);
@@ -588,6 +635,9 @@ impl<const POINTS: usize> Planner<POINTS> {
             self.error = self.error.wrapping_sub(self.remainder);
         }
         self.level = self.level.wrapping_sub(1);
+        if self.level == self.segment_start && self.level != 0 {
+            self.enter_previous_segment();
+        }
     }
 
     /// `c(j)` for any ramp index, and the accumulator the walk would have there.
@@ -598,10 +648,10 @@ impl<const POINTS: usize> Planner<POINTS> {
     fn seek(&mut self, level: u16) {
         let last = usize::from(self.last_point);
         let level = level.min(self.segment_at(last).start);
-        // The segment with k_i <= j < k_{i+1}; at the top J, the last real segment (at its end).
+        // The segment with k_i < j <= k_{i+1} (segment 0 at j = 0), as deceleration needs it.
         let mut index: usize = 0;
         let mut interval = self.start_interval;
-        while index.wrapping_add(1) < last && self.segment_at(index.wrapping_add(1)).start <= level
+        while index.wrapping_add(1) < last && self.segment_at(index.wrapping_add(1)).start < level
         {
             interval = interval.wrapping_sub(self.drop(index));
             index = index.wrapping_add(1);
@@ -712,6 +762,7 @@ impl<const POINTS: usize> Planner<POINTS> {
             start_interval: self.start_interval,
             cruise_interval: self.cruise_interval,
             last_point: self.last_point,
+            ramp_steps: self.ramp_steps(),
         };
         self.install(ends, self.timer_hz);
         self.target = position;

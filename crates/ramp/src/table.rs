@@ -82,6 +82,8 @@ pub(crate) struct Ends {
     pub(crate) cruise_interval: u16,
     /// Index of the last support point.
     pub(crate) last_point: u8,
+    /// `J`, the last point's ramp index.
+    pub(crate) ramp_steps: u16,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -254,7 +256,8 @@ pub(crate) const fn build<const N: usize>(
     let start_interval = low_half(start_interval);
     let cruise_interval = low_half(div_ceil(timer_hz, target_rate));
     // Until the curve is known to be longer than a step: flat, c_0 = c_s.
-    let mut ends = Ends { start_interval, cruise_interval: start_interval, last_point: 0 };
+    let mut ends =
+        Ends { start_interval, cruise_interval: start_interval, last_point: 0, ramp_steps: 0 };
     let flat = start_interval == cruise_interval;
     // Twice the mean rate n̄ (< 2^22), J·256 = T·n̄·256 as (x, y, divisor) of x·y/divisor, and
     // the acceleration at the start. Rates are at most 2^20, so no operand overflows.
@@ -367,6 +370,7 @@ pub(crate) const fn build<const N: usize>(
         segments[count as usize] = Segment { start: last_step, quotient: 0, remainder: 0 };
     }
     ends.last_point = count;
+    ends.ramp_steps = last_step;
     Ok(ends)
 }
 
@@ -432,7 +436,13 @@ pub(crate) fn from_points<const N: usize>(
         };
         index = index.wrapping_add(1);
     }
-    Ok(Ends { start_interval, cruise_interval, last_point: count.wrapping_sub(1).to_le_bytes()[0] })
+    let (ramp_steps, _) = point(count.wrapping_sub(1));
+    Ok(Ends {
+        start_interval,
+        cruise_interval,
+        last_point: count.wrapping_sub(1).to_le_bytes()[0],
+        ramp_steps,
+    })
 }
 
 /// The curve of `params` (for the tests).

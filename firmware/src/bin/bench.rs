@@ -63,8 +63,10 @@ fn send(dp: &pac::Peripherals, kind: u8, index: u8, stats: &Stats) {
     }
 }
 
-/// The cycles of `f`, measured with Timer1 at clk/1 (minus the timing overhead).
-#[inline(always)]
+/// The cycles of `f`, measured with Timer1 at clk/1 (minus the timing overhead). Not inlined,
+/// so that between the two reads of the timer there is `f` and nothing of what the caller does
+/// with its result (the optimiser may move such work in front of the second read otherwise).
+#[inline(never)]
 fn cycles<R>(dp: &pac::Peripherals, overhead: u16, f: impl FnOnce() -> R) -> (u16, R) {
     let start = dp.TC1.tcnt1.read().bits();
     let result = f();
