@@ -576,32 +576,36 @@ impl<const POINTS: usize> Planner<POINTS> {
         self.error = 0;
     }
 
-    /// Moves the cache to the next segment, at its start.
+    /// Moves the cache to the next segment, at its start (where its start is the old end and
+    /// the accumulator is 0, as at the old end). The walk keeps it below the last point.
     #[inline(always)]
     fn enter_next_segment(&mut self) {
-        self.segment = self.segment.wrapping_add(1);
-        self.cache_segment();
-    }
-
-    /// Moves the cache to the previous segment, at its end (where the accumulator is 0 too).
-    #[inline(always)]
-    fn enter_previous_segment(&mut self) {
-        self.segment = self.segment.wrapping_sub(1);
-        self.cache_segment();
-    }
-
-    /// [`load_segment`](Self::load_segment) for `self.segment`, which the walk keeps below
-    /// the last point: both ends are in the table.
-    #[inline(always)]
-    fn cache_segment(&mut self) {
-        let index = usize::from(self.segment);
+        let index = self.segment.wrapping_add(1);
+        self.segment = index;
+        let index = usize::from(index);
         if let Some(&[segment, next]) = self.segments.get(index..index.wrapping_add(2)) {
+            let start = self.segment_end;
             self.quotient = segment.quotient;
             self.remainder = segment.remainder;
-            self.headroom = next.start.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
-            self.segment_start = segment.start;
+            self.headroom = next.start.wrapping_sub(start).wrapping_sub(segment.remainder);
+            self.segment_start = start;
             self.segment_end = next.start;
-            self.error = 0;
+        }
+    }
+
+    /// Moves the cache to the previous segment, at its end (where its end is the old start and
+    /// the accumulator is 0, as at the old start).
+    #[inline(always)]
+    fn enter_previous_segment(&mut self) {
+        let index = self.segment.wrapping_sub(1);
+        self.segment = index;
+        if let Some(&segment) = self.segments.get(usize::from(index)) {
+            let end = self.segment_start;
+            self.quotient = segment.quotient;
+            self.remainder = segment.remainder;
+            self.headroom = end.wrapping_sub(segment.start).wrapping_sub(segment.remainder);
+            self.segment_start = segment.start;
+            self.segment_end = end;
         }
     }
 
