@@ -655,8 +655,7 @@ impl<const POINTS: usize> Planner<POINTS> {
         // The segment with k_i < j <= k_{i+1} (segment 0 at j = 0), as deceleration needs it.
         let mut index: usize = 0;
         let mut interval = self.start_interval;
-        while index.wrapping_add(1) < last && self.segment_at(index.wrapping_add(1)).start < level
-        {
+        while index.wrapping_add(1) < last && self.segment_at(index.wrapping_add(1)).start < level {
             interval = interval.wrapping_sub(self.drop(index));
             index = index.wrapping_add(1);
         }
