@@ -39,16 +39,16 @@
 //!
 //! # Numbers
 //!
-//! - **RAM**: a [`Planner`] with the default 12 support points is 119 bytes on AVR (120 on a
-//!   64-bit host): `6·POINTS + 47`. Two of them fit the ATmega328P's 2 KB easily.
+//! - **RAM**: a [`Planner`] with the default 12 support points is 117 bytes on AVR (120 on a
+//!   64-bit host): `6·POINTS + 45`. Two of them fit the ATmega328P's 2 KB easily.
 //! - **Per step** ([`Planner::next_interval`]): 8- and 16-bit adds, subtracts and compares only;
 //!   no multiplication, division, 32/64-bit arithmetic or float. On an ATmega328P at 16 MHz
-//!   (simavr, `opt-level = "s"`, LTO; Timer1 at clk/1 read around a non-inlined call, so the
-//!   call is included): cruising 54 cycles, accelerating 128, decelerating 116; a step that
-//!   crosses a support point about 200–230; the rare step that also starts the next part of the
-//!   plan up to 280; at the target, 25. Averaged over a 6400-step move with a reversal, a speed
-//!   change and short moves: 67–77 cycles. So the planner keeps up with steps 280 cycles
-//!   (17.5 µs, 4.4 ticks at 250 kHz) apart, about 57 000 steps/s.
+//!   (simavr, `opt-level = "s"`, LTO; Timer1 at clk/1 read around a call that is not inlined,
+//!   so the call is included): cruising 46 cycles, accelerating 122 on average, decelerating
+//!   110–121; a step that crosses a support point 170–180; a step that ends a part of the plan
+//!   and starts the next 106–171; 180 at worst, for all three profiles. Averaged over the
+//!   bench's moves: 61–87 cycles. So the planner keeps up with steps 180 cycles (11.3 µs, 2.8
+//!   ticks at 250 kHz) apart, about 89 000 steps/s.
 //! - **Setup** ([`Planner::try_new`]; 16- and 32-bit arithmetic, no `u64`, sixteen
 //!   evaluations of the profile per support point): on the same AVR 0.18 M cycles (11 ms)
 //!   linear, 0.27 M (17 ms) S-curve, 0.38 M (24 ms) exponential (2.5–4.8 µs on a desktop
@@ -56,8 +56,9 @@
 //!   is 0.4 KB). Being a `const fn`,
 //!   it also runs in the compiler: firmware with constant parameters can keep a ready table
 //!   (`static PLANNER: … = match Planner::try_new(…) { Ok(p) => p, Err(_) => panic!() };`)
-//!   and link none of the setup. Commands ([`Planner::move_to`], [`Planner::stop`],
-//!   [`Planner::set_speed_limit`]) replan in 310–350 cycles; [`Planner::try_speed_limit`] (a
+//!   and link none of the setup. Commands replan in 347–473 cycles (measured for
+//!   [`Planner::move_to`] from standstill, [`Planner::move_by`] and [`Planner::stop`] while
+//!   moving; [`Planner::set_speed_limit`] runs the same replan); [`Planner::try_speed_limit`] (a
 //!   32-bit division and a table scan, 2.2 k cycles with the replan) only reads the planner,
 //!   so firmware can run it outside the critical section it shares with the step interrupt.
 //!   Planning and the per-step walk take about 2.1 KB of flash together.

@@ -36,8 +36,11 @@
 //! steps left `R`, the ramp index `j` and the speed limit, [`Planner`] computes a plan of at
 //! most five parts, `brake d₁ → (reverse) → accelerate a → cruise c → decelerate d₂`, with
 //! `m = R − j`, `a = min(cap − j, ⌊m/2⌋)`, `c = m − 2a`, `d₂ = j + a` (and a brake to `j = 0`
-//! first when `m <= 0`, or down to the limit when `j` is above it). Per step the planner then
-//! only runs the current part and counts it down.
+//! first when `m <= 0`, or down to the limit when `j` is above it). The current part gets its
+//! count; of the later ones only the reversal, the acceleration's `a` and the cruise's length
+//! are kept (the closing deceleration takes the `j` it starts from), and a cruise runs in runs
+//! of at most 2^16 steps, so that starting the next part needs no 32-bit arithmetic. Per step
+//! the planner then only runs the current part and counts it down.
 //!
 //! # Per-step cost
 //!
@@ -126,7 +129,7 @@ enum Phase {
 
 /// A pull-based stepper ramp planner with `POINTS` support points (seed §6.6.4).
 ///
-/// `size_of::<Planner>()` is 119 bytes on AVR with the default 12 points (`6·POINTS + 47`;
+/// `size_of::<Planner>()` is 117 bytes on AVR with the default 12 points (`6·POINTS + 45`;
 /// 120 on a 64-bit host, padding), so two fit easily in the ATmega328P's 2 KB of SRAM. More
 /// points follow the curve more closely (see the crate docs).
 ///
@@ -272,7 +275,7 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     /// [`try_new`](Self::try_new) in place: plans the table for `params` into `self`, which
     /// then stands still at position 0. Nothing of the planner is moved or copied, which
-    /// matters on an MCU where a copy of its 119 bytes is a library call.
+    /// matters on an MCU where a copy of its 117 bytes is a library call.
     ///
     /// # Errors
     ///
@@ -609,7 +612,8 @@ impl<const POINTS: usize> Planner<POINTS> {
         }
     }
 
-    /// `j → j + 1`; the plan guarantees `j < J`.
+    /// `j → j + 1`; the plan guarantees `j < J`. The cached segment has `j <= k_{i+1}`
+    /// before; at `k_{i+1}` the cache moves on to the next segment first.
     #[inline(always)]
     fn step_up(&mut self) {
         if self.level == self.segment_end {
@@ -1192,6 +1196,23 @@ mod tests {
         assert_eq!(planner.position_steps(), 1000);
         assert_eq!(planner.target_steps(), 1030);
         assert_eq!(intervals(&mut planner).len(), 30);
+    }
+
+    #[test]
+    fn cruise_of_whole_runs_should_keep_every_step() {
+        // J = 9, so a = 9 and the cruise is exactly two runs of 2^16 steps.
+        let mut planner = planner::<12>();
+        let distance = 18 + 2 * 65_536;
+        planner.move_to(distance);
+        let mut count = 0i32;
+        while planner.next_interval().is_some() {
+            count += 1;
+            if count % 16_384 == 0 {
+                assert_eq!(planner.position_steps(), count);
+            }
+        }
+        assert_eq!(count, distance);
+        assert_eq!(planner.position_steps(), distance);
     }
 
     #[test]
