@@ -74,6 +74,14 @@ pub trait Transport {
     fn close(&mut self) -> Result<(), TransportError> {
         Ok(())
     }
+
+    /// The host's clock as it goes for this transport's module: the wall clock, or, for a
+    /// simulated module, a clock that runs with its simulated time (so that the times the
+    /// client works out from the module's own clock, such as [`LocalScan::first_sample_at`],
+    /// keep their order however fast the simulation runs).
+    fn now(&self) -> std::time::SystemTime {
+        std::time::SystemTime::now()
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -87,6 +95,10 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
 
     fn close(&mut self) -> Result<(), TransportError> {
         (**self).close()
+    }
+
+    fn now(&self) -> std::time::SystemTime {
+        (**self).now()
     }
 }
 

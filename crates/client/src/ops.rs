@@ -2,7 +2,7 @@
 //! uploads with the A/B commit protocol (`docs/eeprom.md` §3.2), all readings.
 
 use std::ops::ControlFlow;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, SystemTime};
 
 use emr_eeprom::{Directory, directory, layout};
 use emr_proto::request::{COMMIT_CHANGE_MODEL, EEPROM_READ_MAX, EEPROM_WRITE_MAX};
@@ -35,7 +35,8 @@ pub struct LocalScan {
     /// the middle), less `scan_ms`.
     pub first_sample_uptime_ms: u32,
     /// The host's clock at the first sample: [`LocalScan::first_sample_uptime_ms`] carried over
-    /// to the host's clock at the poll that saw the scan over. Uncertain by half the time between
+    /// to the transport's clock ([`Transport::now`]: the wall clock, or a
+    /// simulated module's) at the poll that saw the scan over. Uncertain by half the time between
     /// two polls (100 ms) and by how long a status request takes.
     pub first_sample_at: SystemTime,
 }
@@ -383,7 +384,7 @@ impl<T: Transport> Scanner<T> {
             self.pause(Duration::from_millis(100))?;
             poll = self.poll()?;
         }
-        let seen_over = Instant::now();
+        let seen_over = self.transport.now();
         let last_running =
             self.pending.map_or(pending.last_running_uptime_ms, |p| p.last_running_uptime_ms);
         self.pending = None;
@@ -402,9 +403,7 @@ impl<T: Transport> Scanner<T> {
         let first_sample_uptime_ms = end_uptime_ms.wrapping_sub(status.scan_ms);
         let before_now =
             Duration::from_millis(u64::from(status.uptime_ms.wrapping_sub(first_sample_uptime_ms)));
-        let first_sample_at = SystemTime::now()
-            .checked_sub(before_now + seen_over.elapsed())
-            .unwrap_or(SystemTime::UNIX_EPOCH);
+        let first_sample_at = seen_over.checked_sub(before_now).unwrap_or(SystemTime::UNIX_EPOCH);
         let samples = self.ranges()?;
         let occupancy = self.module_grid()?;
         let grid = match kind {

@@ -214,6 +214,9 @@ pub struct SimModule {
     /// The module's UART bytes as sent, once [`SimModule::take_output_bytes`] was called.
     raw_output: Option<Vec<u8>>,
     backend: Backend,
+    /// The wall clock when the board was built: [`Transport::now`] is it plus the simulated
+    /// time.
+    epoch: std::time::SystemTime,
 }
 
 impl std::fmt::Debug for SimModule {
@@ -259,6 +262,7 @@ impl SimModule {
             collector: FrameCollector::default(),
             frames: VecDeque::new(),
             raw_output: None,
+            epoch: std::time::SystemTime::now(),
             backend: config.backend,
         };
         let deadline = sim.now_cycles() + READY_TIMEOUT_MS * clock::CYCLES_PER_MS;
@@ -488,5 +492,10 @@ impl Transport for SimModule {
             }
             self.run_until(deadline.min(now + clock::CYCLES_PER_MS))?;
         }
+    }
+
+    /// The wall clock at the board's start plus the simulated time since.
+    fn now(&self) -> std::time::SystemTime {
+        self.epoch + self.elapsed()
     }
 }
