@@ -4,9 +4,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // Reason: test code.
 
 use std::ops::ControlFlow;
-use std::time::{Duration, SystemTime};
+use std::time::Duration;
 
-use emr_client::{ClientError, Scanner};
+use emr_client::{ClientError, Scanner, Transport};
 use emr_host::sim::{SimConfig, SimModule};
 use emr_proto::{GridKind, ModuleState, ScanEnd};
 
@@ -17,13 +17,15 @@ fn scanner() -> Scanner<SimModule> {
 #[test]
 fn grab_scan_should_wait_for_the_scan_and_time_its_samples() {
     let mut scanner = scanner();
+    // The simulated module's clock on the host's side (`Transport::now`).
+    let before = scanner.transport_mut().now();
     let started = scanner.start_scan().unwrap();
     assert!(!scanner.is_done().unwrap());
     // Too short a wait: a timeout, and the scan goes on.
     let error = scanner.grab_scan(Duration::from_millis(300)).unwrap_err();
     assert!(matches!(error, ClientError::Timeout { opcode: 'e', .. }), "{error}");
-    let before = SystemTime::now();
     let scan = scanner.grab_scan(Duration::from_secs(60)).unwrap();
+    let after = scanner.transport_mut().now();
     assert_eq!(scan.samples.len(), usize::from(started.points));
     let offsets: Vec<Duration> = scan.sample_offsets().collect();
     assert_eq!(offsets.len(), scan.samples.len());
@@ -33,7 +35,10 @@ fn grab_scan_should_wait_for_the_scan_and_time_its_samples() {
     // The module's clock at the first sample: after the start, before the end.
     let status = scanner.status().unwrap();
     assert!(scan.first_sample_uptime_ms + scan.scan_ms <= status.uptime_ms);
-    assert!(scan.first_sample_at <= before + Duration::from_secs(1));
+    // On the host's side, after the start and before the end (the estimate of the end is
+    // uncertain by half the 100 ms between two polls).
+    assert!(scan.first_sample_at >= before, "{:?} before {before:?}", scan.first_sample_at);
+    assert!(scan.first_sample_at + Duration::from_millis(u64::from(scan.scan_ms)) <= after);
     assert_eq!(scan.sample_time(0), Some(scan.first_sample_at));
     assert_eq!(scan.sample_time(101), None);
 }
