@@ -116,75 +116,73 @@ fn bad_frames_during_a_scan_should_be_counted_and_lose_nothing() {
 }
 
 fn bad_frames_during_a_scan(backend: &emr_host::sim::Backend, shift_ms: u64) {
-    {
-        let name = &format!("{}, shifted {shift_ms} ms", backend_name(backend));
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let mut board = boot(backend);
-        board.run_ms(shift_ms);
-        board.outcome(Request::SetScanConfig(short_scan())).unwrap();
-        // A first scan, undisturbed, says how long the scan measures.
-        board.outcome(Request::Scan).unwrap();
-        // Requests answered so far: the configuration, two starts, the statuses.
-        let mut good = 5u16;
-        while board.status().state == ModuleState::Scanning {
-            good += 1;
-            board.run_ms(100);
-        }
-        let measuring_ms = u64::from(board.status().scan_ms);
-        board.outcome(Request::Scan).unwrap();
-        let started_ms = board.now_ms();
-        let mut sent = Vec::new();
-        let mut rounds = 0;
-        let mut storing_rounds = 0;
-        loop {
-            good += 1;
-            if board.status().state != ModuleState::Scanning {
-                break;
-            }
-            // Rounds after the scan's measuring time (it counts from after the head's move to
-            // its start) fall into the map's storing.
-            storing_rounds += u32::from(board.now_ms() - started_ms > measuring_ms);
-            for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
-                sent.extend_from_slice(&bytes);
-                board.send_bytes(&bytes);
-                if let Some(code) = answer {
-                    // At once, while the map is stored too.
-                    let frame = board.response_to(0x70 + rounds, ANSWER_MS);
-                    let outcome = ResponseFrame::parse(&frame).unwrap().outcome;
-                    assert_eq!(outcome.map_err(|e| e.code).err(), Some(code), "{name}");
-                }
-                // The next valid request is answered, correctly.
-                let status = board.status();
-                good += 1;
-                assert_eq!(status.protocol_version, emr_proto::PROTOCOL_VERSION, "{name}");
-            }
-            rounds += 1;
-            board.run_ms(40);
-        }
-        assert!(rounds >= 5, "{name}: only {rounds} rounds during the scan");
-        assert!(storing_rounds >= 3, "{name}: {storing_rounds} rounds while the map was stored");
-        let status = board.status();
+    let name = &format!("{}, shifted {shift_ms} ms", backend_name(backend));
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut board = boot(backend);
+    board.run_ms(shift_ms);
+    board.outcome(Request::SetScanConfig(short_scan())).unwrap();
+    // A first scan, undisturbed, says how long the scan measures.
+    board.outcome(Request::Scan).unwrap();
+    // Requests answered so far: the configuration, two starts, the statuses.
+    let mut good = 5u16;
+    while board.status().state == ModuleState::Scanning {
         good += 1;
-        assert_eq!(status.scan_points, short_scan().points(), "{name}: {status:?}");
-        let ranges = match board.outcome(Request::Ranges { first: 0 }).unwrap().response() {
-            Response::Ranges(chunk) => chunk.samples().map(|s| s.angle_cdeg).collect::<Vec<_>>(),
-            other => panic!("{other:?}"),
-        };
-        good += 1;
-        let angles: Vec<i16> = (0..11).map(|i| -1800 + 360 * i).collect();
-        assert_eq!(ranges, angles, "{name}: every sample, in order");
-        let report = board.faults();
-        let expected = classify(&sent);
-        assert_eq!(report.rx_overruns, 0, "{name}");
-        assert_eq!(
-            (report.crc_errors, report.malformed, report.too_long),
-            (expected.crc, expected.malformed, expected.too_long),
-            "{name}: {report:?}"
-        );
-        assert_eq!(expected.crc, u16::from(rounds), "{name}");
-        // The requests sent, `f` itself included; the bad frames are not among them.
-        assert_eq!(report.frames_ok, good + 1, "{name}: {report:?}");
+        board.run_ms(100);
     }
+    let measuring_ms = u64::from(board.status().scan_ms);
+    board.outcome(Request::Scan).unwrap();
+    let started_ms = board.now_ms();
+    let mut sent = Vec::new();
+    let mut rounds = 0;
+    let mut storing_rounds = 0;
+    loop {
+        good += 1;
+        if board.status().state != ModuleState::Scanning {
+            break;
+        }
+        // Rounds after the scan's measuring time (it counts from after the head's move to
+        // its start) fall into the map's storing.
+        storing_rounds += u32::from(board.now_ms() - started_ms > measuring_ms);
+        for (bytes, answer) in bad_frames(&mut rng, 0x70 + rounds) {
+            sent.extend_from_slice(&bytes);
+            board.send_bytes(&bytes);
+            if let Some(code) = answer {
+                // At once, while the map is stored too.
+                let frame = board.response_to(0x70 + rounds, ANSWER_MS);
+                let outcome = ResponseFrame::parse(&frame).unwrap().outcome;
+                assert_eq!(outcome.map_err(|e| e.code).err(), Some(code), "{name}");
+            }
+            // The next valid request is answered, correctly.
+            let status = board.status();
+            good += 1;
+            assert_eq!(status.protocol_version, emr_proto::PROTOCOL_VERSION, "{name}");
+        }
+        rounds += 1;
+        board.run_ms(40);
+    }
+    assert!(rounds >= 5, "{name}: only {rounds} rounds during the scan");
+    assert!(storing_rounds >= 3, "{name}: {storing_rounds} rounds while the map was stored");
+    let status = board.status();
+    good += 1;
+    assert_eq!(status.scan_points, short_scan().points(), "{name}: {status:?}");
+    let ranges = match board.outcome(Request::Ranges { first: 0 }).unwrap().response() {
+        Response::Ranges(chunk) => chunk.samples().map(|s| s.angle_cdeg).collect::<Vec<_>>(),
+        other => panic!("{other:?}"),
+    };
+    good += 1;
+    let angles: Vec<i16> = (0..11).map(|i| -1800 + 360 * i).collect();
+    assert_eq!(ranges, angles, "{name}: every sample, in order");
+    let report = board.faults();
+    let expected = classify(&sent);
+    assert_eq!(report.rx_overruns, 0, "{name}");
+    assert_eq!(
+        (report.crc_errors, report.malformed, report.too_long),
+        (expected.crc, expected.malformed, expected.too_long),
+        "{name}: {report:?}"
+    );
+    assert_eq!(expected.crc, u16::from(rounds), "{name}");
+    // The requests sent, `f` itself included; the bad frames are not among them.
+    assert_eq!(report.frames_ok, good + 1, "{name}: {report:?}");
 }
 
 #[test]

@@ -178,11 +178,12 @@ pub enum Phase {
         /// The next sample.
         index: u16,
     },
-    /// After the last sample: the one-bit map is stored into the EEPROM's map region, one
-    /// sample per turn of the main loop (so that the loop keeps answering and draining the
-    /// UART): the 32-byte chunk at `offset` is being drawn, `sample` the next stored sample to
-    /// add to it ([`Scan::stored`] when it is complete and due to be written), `crc` the map's
-    /// check sum up to the chunk.
+    /// After the last sample: the one-bit map is stored into the EEPROM's map region a part at
+    /// a time, a part being one sample drawn or one chunk written, and each turn of the main
+    /// loop doing parts until its millisecond clock moves on (so that the loop keeps
+    /// answering and draining the UART): the 32-byte chunk at `offset` is being drawn,
+    /// `sample` the next stored sample to add to it ([`Scan::stored`] when it is complete and
+    /// due to be written), `crc` the map's check sum up to the chunk.
     Storing {
         /// The chunk's first byte in the map.
         offset: u16,
@@ -996,6 +997,8 @@ impl State {
     ) -> Result<Option<(u16, u16, Crc16)>, ErrorReply> {
         let config = self.scan.taken_with;
         let fault = ErrorReply::new(ErrorCode::HardwareFault, FaultSource::Eeprom as u8);
+        // Made again for each part: kept across a turn's parts it cost 24 B of flash, for a few
+        // per cent of a part's time (the EEPROM read dominates).
         let rasteriser =
             rasteriser(&config, max_range_mm(self.head_model()), board.sine()).ok_or(fault)?;
         let total = rasteriser.byte_len(MapKind::Occupancy);

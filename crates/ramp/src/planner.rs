@@ -403,14 +403,7 @@ impl<const POINTS: usize> Planner<POINTS> {
 
     #[inline(never)]
     fn cruise_step(&mut self) -> Option<Step> {
-        let interval = self.interval;
-        self.last_interval = interval;
-        let step = Step { interval_ticks: interval, direction: self.direction };
-        self.phase_left = self.phase_left.wrapping_sub(1);
-        if self.phase_left == 0 {
-            return self.advance_after(step);
-        }
-        Some(step)
+        self.finish(self.interval)
     }
 
     #[inline(never)]

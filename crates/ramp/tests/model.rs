@@ -8,6 +8,9 @@ use emr_ramp::{Direction, Params, Planner, Profile, Step};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
+mod common;
+use common::{Command, command, percent_rate};
+
 /// The rules of the module docs, applied per step, with intervals from `Planner::interval_at`.
 struct Model {
     position: i64,
@@ -49,23 +52,6 @@ impl Model {
     }
 }
 
-#[derive(Debug, Clone)]
-enum Command {
-    MoveTo(i32),
-    MoveBy(i32),
-    Stop,
-    SpeedPercent(u32),
-}
-
-fn command() -> impl Strategy<Value = Command> {
-    prop_oneof![
-        (-4000i32..=4000).prop_map(Command::MoveTo),
-        (-2000i32..=2000).prop_map(Command::MoveBy),
-        Just(Command::Stop),
-        (0u32..=100).prop_map(Command::SpeedPercent),
-    ]
-}
-
 fn planner() -> impl Strategy<Value = Planner> {
     let profile = prop_oneof![
         (500u32..=50_000).prop_map(|accel_steps_per_s2| Profile::Linear { accel_steps_per_s2 }),
@@ -89,7 +75,7 @@ proptest! {
     #[test]
     fn planner_must_match_the_step_by_step_model(
         planner in planner(),
-        script in prop::collection::vec((command(), 0usize..600), 1..10),
+        script in prop::collection::vec((command(4000, 2000), 0usize..600), 1..10),
     ) {
         let mut planner = planner;
         let mut model = Model {
@@ -115,9 +101,7 @@ proptest! {
                     model.target = model.position + model.sign() * i64::from(model.level);
                 }
                 Command::SpeedPercent(percent) => {
-                    let slow = planner.timer_hz().div_ceil(u32::from(planner.start_stop_interval_ticks()));
-                    let fast = planner.timer_hz() / u32::from(planner.cruise_interval_ticks());
-                    let rate = slow + fast.saturating_sub(slow) * percent / 100;
+                    let rate = percent_rate(&planner, percent);
                     if planner.try_set_speed(rate).is_ok() {
                         // The model's limit: the highest index whose interval is long enough.
                         let limit = planner.timer_hz().div_ceil(rate);

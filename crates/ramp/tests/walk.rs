@@ -10,6 +10,9 @@ use emr_ramp::{Direction, Params, Planner, Profile, SupportPoint};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
+mod common;
+use common::{Command, command, percent_rate};
+
 /// `c(j)` from the support points, in `i128`.
 fn closed_form(points: &[SupportPoint], index: u16) -> i128 {
     if points.len() == 1 {
@@ -73,23 +76,6 @@ fn sign(direction: Direction) -> i64 {
     }
 }
 
-#[derive(Debug, Clone)]
-enum Command {
-    MoveTo(i32),
-    MoveBy(i32),
-    Stop,
-    SpeedPercent(u32),
-}
-
-fn command() -> impl Strategy<Value = Command> {
-    prop_oneof![
-        (-5000i32..=5000).prop_map(Command::MoveTo),
-        (-3000i32..=3000).prop_map(Command::MoveBy),
-        Just(Command::Stop),
-        (0u32..=100).prop_map(Command::SpeedPercent),
-    ]
-}
-
 fn planner() -> impl Strategy<Value = Planner> {
     let profile = prop_oneof![
         (300u32..=60_000).prop_map(|accel_steps_per_s2| Profile::Linear { accel_steps_per_s2 }),
@@ -118,7 +104,7 @@ proptest! {
     #[test]
     fn walk_must_follow_the_closed_form_and_the_planned_parts(
         planner in planner(),
-        script in prop::collection::vec((command(), 0usize..900), 1..12),
+        script in prop::collection::vec((command(5000, 3000), 0usize..900), 1..12),
     ) {
         let mut planner = planner;
         let points: Vec<_> = planner.support_points().collect();
@@ -131,9 +117,7 @@ proptest! {
                 Command::MoveBy(distance) => planner.move_by(distance),
                 Command::Stop => planner.stop(),
                 Command::SpeedPercent(percent) => {
-                    let slow = planner.timer_hz().div_ceil(u32::from(planner.start_stop_interval_ticks()));
-                    let fast = planner.timer_hz() / u32::from(planner.cruise_interval_ticks());
-                    let rate = slow + fast.saturating_sub(slow) * percent / 100;
+                    let rate = percent_rate(&planner, percent);
                     if planner.try_set_speed(rate).is_ok() {
                         // The highest index whose closed-form interval is long enough.
                         let limit = i128::from(planner.timer_hz().div_ceil(rate));

@@ -42,7 +42,8 @@ fn function_at(code: &[Symbol], pc: u32) -> String {
         .map_or_else(|| format!("0x{pc:04x}"), |s| demangle(&s.name))
 }
 
-/// The mangled name's last path segments, readable enough to tell functions apart.
+/// The mangled name's identifiers, readable enough to tell functions apart (`avr-nm -C` of
+/// binutils-avr does not know Rust's v0 mangling).
 fn demangle(name: &str) -> String {
     // v0 mangling: runs of <length><identifier>; keep the identifiers.
     let mut parts = Vec::new();
